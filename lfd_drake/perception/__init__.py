@@ -1,0 +1,1 @@
+"""Perception: RGBD -> point cloud -> segmented object -> pose -> features."""

@@ -1,0 +1,230 @@
+"""Scenario files: one dataclass of Drake's own config structs, loaded from YAML.
+
+A scenario describes a whole station: the plant, the models (Drake model directives),
+the objects and how their pose is randomised on the table, the camera, the depth noise,
+the controller, visualisation and the simulator. Files live in ``diagrams/`` and are
+loaded with :func:`LoadScenario`, which layers a file and then inline YAML text over the
+defaults, as ``manipulation.station.LoadScenario`` does::
+
+    scenario = LoadScenario(
+        filename="diagrams/box1_open.scenario.yaml",
+        data="random_seed: 7\\ncameras: {}",
+    )
+
+Unknown fields and bad values fail with a :class:`ScenarioError` that names the file
+(or ``<data>``) and the field.
+"""
+
+
+import dataclasses as dc
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.sensors import CameraConfig
+from pydrake.visualization import VisualizationConfig
+
+from lfd_drake.panda import HOME_Q
+
+
+class ScenarioError(ValueError):
+    """A scenario file or value is invalid; the message names the file and field."""
+
+
+@dc.dataclass
+class ObjectConfig:
+    """An articulated object of interest on the table.
+
+    The pose of ``base_body`` is drawn uniformly from the ranges at every
+    :func:`lfd_drake.station.RandomizeObjects` call (x, y in metres in the world
+    frame, yaw in degrees about world z).
+    """
+
+    name: str = ""
+    #: "hinged_lid" (revolute ``outcome_joint``, radians) or "drawer" (prismatic, m).
+    kind: str = "hinged_lid"
+    base_body: str = "base"
+    outcome_joint: str = "lid_hinge"
+    initial_opening: float = 0.0
+    x_range: list[float] = dc.field(default_factory=lambda: [0.5, 0.5])
+    y_range: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    yaw_range_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+
+
+@dc.dataclass
+class RobotConfig:
+    """The Panda model instance and its end-effector frame E."""
+
+    model_instance: str = "panda"
+    #: Body that E is fixed to, and E's offset along that body's z axis [m].
+    #: E sits at the tool centre point between the finger pads, z along the fingers.
+    hand_body: str = "panda_hand"
+    tcp_offset: float = 0.1034
+    home_q: list[float] = dc.field(default_factory=lambda: list(HOME_Q))
+    #: Finger opening width [m] at start (0 = closed).
+    initial_gripper_width: float = 0.0
+
+
+@dc.dataclass
+class ControllerConfig:
+    """Joint-space inverse-dynamics control behind a differential-IK Cartesian input."""
+
+    kp_arm: float = 400.0
+    kp_fingers: float = 100.0
+    #: Differential IK integration step [s] and joint speed limit [rad/s].
+    diff_ik_time_step: float = 0.01
+    joint_speed_limit: float = 1.5
+    #: Gain pulling the arm's null space toward ``home_q`` [1/s].
+    joint_centering_gain: float = 1.0
+
+
+@dc.dataclass
+class DepthNoiseConfig:
+    """A Kinect-V1-like depth error model applied to the rendered depth image.
+
+    Per pixel: Gaussian noise with standard deviation
+    ``sigma_base + sigma_quadratic * (z - 0.4)**2`` (after Nguyen et al. 2012), and
+    with probability ``dropout`` no reading (NaN). Depths outside
+    ``[min_range, max_range]`` read as no return (NaN too close, +inf too far).
+    """
+
+    enabled: bool = True
+    sigma_base: float = 0.0012
+    sigma_quadratic: float = 0.0019
+    dropout: float = 0.01
+    min_range: float = 0.5
+    max_range: float = 4.0
+
+
+def _default_plant_config() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(
+        time_step=0.002,
+        contact_model="point",
+        discrete_contact_approximation="sap",
+    )
+
+
+@dc.dataclass
+class Scenario:
+    """Everything :func:`lfd_drake.station.MakeStation` needs to build a station."""
+
+    random_seed: int = 0
+    plant_config: MultibodyPlantConfig = dc.field(default_factory=_default_plant_config)
+    directives: list[ModelDirective] = dc.field(default_factory=list)
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    objects: list[ObjectConfig] = dc.field(default_factory=list)
+    cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)
+    depth_noise: DepthNoiseConfig = dc.field(default_factory=DepthNoiseConfig)
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    visualization: VisualizationConfig = dc.field(
+        default_factory=lambda: VisualizationConfig(
+            publish_contacts=False, publish_proximity=False, publish_inertia=False
+        )
+    )
+    simulator_config: SimulatorConfig = dc.field(
+        default_factory=lambda: SimulatorConfig(
+            integration_scheme="runge_kutta3", publish_every_time_step=False
+        )
+    )
+
+
+def _check_range(where: str, field: str, values: list[float]) -> None:
+    if len(values) != 2 or not np.all(np.isfinite(values)) or values[0] > values[1]:
+        raise ScenarioError(
+            f"{where}: {field} must be [low, high] with low <= high, got {values}"
+        )
+
+
+def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
+    """Checks values that the YAML types cannot; raises :class:`ScenarioError`."""
+    if scenario.plant_config.time_step <= 0:
+        raise ScenarioError(
+            f"{where}: plant_config.time_step must be > 0 (a discrete plant), "
+            f"got {scenario.plant_config.time_step}"
+        )
+    if len(scenario.robot.home_q) != 7:
+        raise ScenarioError(
+            f"{where}: robot.home_q must have 7 entries, "
+            f"got {len(scenario.robot.home_q)}"
+        )
+    names = set()
+    for i, obj in enumerate(scenario.objects):
+        field = f"objects[{i}]"
+        if not obj.name:
+            raise ScenarioError(f"{where}: {field}.name is empty")
+        if obj.name in names:
+            raise ScenarioError(f"{where}: {field}.name '{obj.name}' is repeated")
+        names.add(obj.name)
+        if obj.kind not in ("hinged_lid", "drawer"):
+            raise ScenarioError(
+                f"{where}: {field}.kind must be 'hinged_lid' or 'drawer', "
+                f"got '{obj.kind}'"
+            )
+        _check_range(where, f"{field}.x_range", obj.x_range)
+        _check_range(where, f"{field}.y_range", obj.y_range)
+        _check_range(where, f"{field}.yaw_range_deg", obj.yaw_range_deg)
+    for name, cam in scenario.cameras.items():
+        field = f"cameras.{name}"
+        if cam.width <= 0 or cam.height <= 0:
+            raise ScenarioError(f"{where}: {field}: width and height must be > 0")
+        if cam.fps <= 0:
+            raise ScenarioError(f"{where}: {field}.fps must be > 0, got {cam.fps}")
+        if cam.name != name:
+            raise ScenarioError(
+                f"{where}: {field}.name must equal its key '{name}', got '{cam.name}'"
+            )
+    noise = scenario.depth_noise
+    if not 0.0 <= noise.dropout < 1.0:
+        raise ScenarioError(
+            f"{where}: depth_noise.dropout must be in [0, 1), got {noise.dropout}"
+        )
+    if noise.sigma_base < 0 or noise.sigma_quadratic < 0:
+        raise ScenarioError(f"{where}: depth_noise sigmas must be >= 0")
+    if not 0 <= noise.min_range < noise.max_range:
+        raise ScenarioError(f"{where}: depth_noise needs 0 <= min_range < max_range")
+    ctl = scenario.controller
+    for field in ("kp_arm", "kp_fingers", "diff_ik_time_step", "joint_speed_limit"):
+        if getattr(ctl, field) <= 0:
+            raise ScenarioError(f"{where}: controller.{field} must be > 0")
+    return scenario
+
+
+def LoadScenario(
+    *,
+    filename: str | Path | None = None,
+    data: str | None = None,
+    defaults: Scenario | None = None,
+) -> Scenario:
+    """Loads a :class:`Scenario`: the defaults, then ``filename``, then ``data``.
+
+    Each layer overrides the fields it names. Raises :class:`ScenarioError` naming
+    the file (or ``<data>``) and the offending field.
+    """
+    scenario = defaults if defaults is not None else Scenario()
+    where = "<defaults>"
+    if filename is not None:
+        path = Path(filename)
+        where = str(path)
+        if not path.exists():
+            raise ScenarioError(f"{path}: scenario file not found")
+        try:
+            scenario = yaml_load_typed(
+                schema=Scenario, filename=str(path), defaults=scenario
+            )
+        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+            raise ScenarioError(f"{path}: {e}") from e
+    if data is not None:
+        where = f"{where} + <data>" if filename is not None else "<data>"
+        try:
+            scenario = yaml_load_typed(schema=Scenario, data=data, defaults=scenario)
+        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+            raise ScenarioError(f"<data>: {e}") from e
+    return ValidateScenario(scenario, where)
+
+
+def DumpScenario(scenario: Scenario) -> str:
+    """The scenario as YAML text that :func:`LoadScenario` reads back."""
+    return yaml_dump_typed(scenario)

@@ -1,0 +1,607 @@
+"""The station: the Panda, the table, articulated objects and an RGBD camera.
+
+:func:`MakeStation` builds one Drake ``Diagram`` from a :class:`~lfd_drake.scenario.
+Scenario`, in the way ``manipulation.station.MakeHardwareStation`` does, and exports
+its ports as ``{instance}.{signal}``:
+
+.. pydrake_system::
+
+    name: station
+    input_ports:
+    - panda.X_WE_desired
+    - panda.gripper_width_desired
+    output_ports:
+    - panda.state
+    - panda.X_WE
+    - panda.q_desired
+    - camera.rgb_image
+    - camera.depth_image
+    - camera.depth_image_clean
+    - camera.label_image
+    - camera.X_WC
+    - box1.lid_angle
+    - box1.ground_truth_X_WO
+    - plant.state
+    - body_poses
+    - query_object
+    - contact_results
+
+``panda.X_WE_desired`` (``RigidTransform``) is the desired pose of the end-effector
+frame E (tool centre point between the finger pads, z along the fingers) in the world;
+differential IK integrates it into joint positions that an inverse-dynamics controller
+tracks. ``panda.gripper_width_desired`` is the finger opening [m].
+
+Per object the ground-truth ports (``{name}.lid_angle`` or ``{name}.opening``, and
+``{name}.ground_truth_X_WO``) exist for evaluation only: nothing that learns may read
+them. Camera ports exist for every camera in the scenario (prefixed by its name); the
+depth image carries the scenario's noise model, ``depth_image_clean`` does not.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    MakeRenderEngineVtk,
+    Meshcat,
+    RenderEngineVtkParams,
+)
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsIntegrator,
+    DifferentialInverseKinematicsParameters,
+)
+from pydrake.multibody.parsing import (
+    FlattenModelDirectives,
+    ModelDirectives,
+    Parser,
+    ProcessModelDirectives,
+)
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import FixedOffsetFrame, ModelInstanceIndex
+from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import (
+    MatrixGain,
+    Multiplexer,
+    StateInterpolatorWithDiscreteDerivative,
+)
+from pydrake.systems.sensors import (
+    ImageDepth32F,
+    RgbdSensor,
+    RgbdSensorDiscrete,
+)
+from pydrake.visualization import ApplyVisualizationConfig
+
+from lfd_drake import MODELS_DIR
+from lfd_drake.panda import ARM_JOINTS, FINGER_JOINTS, PANDA_PACKAGE, ensure_panda_model
+from lfd_drake.scenario import ObjectConfig, Scenario, ScenarioError
+
+#: Name of the end-effector frame E added to the Panda's hand.
+EE_FRAME = "panda_tcp"
+
+
+def ConfigurePackageMap(parser: Parser) -> None:
+    """Registers ``package://lfd_drake`` (``models/``) and the offline Panda."""
+    pm = parser.package_map()
+    if not pm.Contains("lfd_drake"):
+        pm.Add("lfd_drake", str(MODELS_DIR))
+    if not pm.Contains(PANDA_PACKAGE):
+        pm.Add(PANDA_PACKAGE, str(ensure_panda_model()))
+
+
+def _flat_directives(scenario: Scenario, parser: Parser) -> ModelDirectives:
+    return FlattenModelDirectives(
+        ModelDirectives(directives=scenario.directives), parser.package_map()
+    )
+
+
+def _add_ee_frame(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
+    hand = plant.GetBodyByName(scenario.robot.hand_body, instance)
+    plant.AddFrame(
+        FixedOffsetFrame(
+            EE_FRAME,
+            hand.body_frame(),
+            RigidTransform([0.0, 0.0, scenario.robot.tcp_offset]),
+        )
+    )
+
+
+def MakeControllerPlant(scenario: Scenario) -> MultibodyPlant:
+    """A plant with only the robot (welded as in the scenario), for control and IK.
+
+    It has the robot's nine joints (7 arm + 2 fingers) and the frame E
+    (:data:`EE_FRAME`); it is finalized.
+    """
+    plant = MultibodyPlant(scenario.plant_config.time_step)
+    parser = Parser(plant)
+    ConfigurePackageMap(parser)
+    name = scenario.robot.model_instance
+    keep = []
+    for d in _flat_directives(scenario, parser).directives:
+        is_robot = d.add_model is not None and d.add_model.name == name
+        is_weld = d.add_weld is not None and d.add_weld.child.startswith(f"{name}::")
+        if is_robot or is_weld:
+            keep.append(d)
+    if not keep:
+        raise ScenarioError(
+            f"directives: no add_model named '{name}' (robot.model_instance)"
+        )
+    ProcessModelDirectives(ModelDirectives(directives=keep), plant, parser)
+    _add_ee_frame(plant, plant.GetModelInstanceByName(name), scenario)
+    plant.Finalize()
+    return plant
+
+
+class DepthNoise(LeafSystem):
+    """Adds a Kinect-like error model to a depth image.
+
+    .. pydrake_system::
+
+        name: DepthNoise
+        input_ports:
+        - depth_image
+        output_ports:
+        - depth_image
+
+    The noise is a function of the image and the seed only (the pseudo-random stream
+    is keyed on a checksum of the input), so a simulation is reproducible however
+    often and whenever the output is evaluated.
+    """
+
+    def __init__(self, config, width: int, height: int, seed: int) -> None:
+        super().__init__()
+        self._config = config
+        self._seed = int(seed)
+        model = AbstractValue.Make(ImageDepth32F(width, height))
+        self._depth_input = self.DeclareAbstractInputPort("depth_image", model)
+        self.DeclareAbstractOutputPort(
+            "depth_image",
+            lambda: AbstractValue.Make(ImageDepth32F(width, height)),
+            self._CalcNoisy,
+            prerequisites_of_calc={
+                self.input_port_ticket(self._depth_input.get_index())
+            },
+        )
+
+    def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
+        clean = self._depth_input.Eval(context).data[:, :, 0]
+        c = self._config
+        key = zlib.crc32(np.ascontiguousarray(clean).tobytes())
+        rng = np.random.default_rng([self._seed, key])
+        z = clean.astype(np.float64)
+        finite = np.isfinite(z)
+        sigma = c.sigma_base + c.sigma_quadratic * np.square(
+            np.where(finite, z, 0) - 0.4
+        )
+        noisy = z + rng.standard_normal(z.shape) * sigma
+        noisy[~finite] = z[~finite]
+        noisy[rng.random(z.shape) < c.dropout] = np.nan
+        noisy[finite & (z < c.min_range)] = np.nan
+        noisy[finite & (z > c.max_range)] = np.inf
+        output.get_mutable_value().mutable_data[:, :, 0] = noisy.astype(np.float32)
+
+
+class FramePose(LeafSystem):
+    """Pose of a frame fixed on a body, from the plant's ``body_poses``.
+
+    .. pydrake_system::
+
+        name: FramePose
+        input_ports:
+        - body_poses
+        output_ports:
+        - X_WF
+    """
+
+    def __init__(self, body_index, X_BF: RigidTransform) -> None:
+        super().__init__()
+        self._body_index = int(body_index)
+        self._X_BF = X_BF
+        self._poses_input = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        self.DeclareAbstractOutputPort(
+            "X_WF", lambda: AbstractValue.Make(RigidTransform()), self._CalcPose
+        )
+
+    def _CalcPose(self, context: Context, output: AbstractValue) -> None:
+        X_WB = self._poses_input.Eval(context)[self._body_index]
+        output.set_value(X_WB @ self._X_BF)
+
+
+class JointOpening(LeafSystem):
+    """Ground truth: one joint's position (lid angle [rad] or drawer opening [m]).
+
+    .. pydrake_system::
+
+        name: JointOpening
+        input_ports:
+        - plant_state
+        output_ports:
+        - opening
+    """
+
+    def __init__(self, num_states: int, position_index: int) -> None:
+        super().__init__()
+        self._index = int(position_index)
+        self._state_input = self.DeclareVectorInputPort("plant_state", num_states)
+        self.DeclareVectorOutputPort("opening", 1, self._CalcOpening)
+
+    def _CalcOpening(self, context: Context, output) -> None:
+        output.SetAtIndex(0, self._state_input.Eval(context)[self._index])
+
+
+def _add_renderer(scene_graph, name: str, renderer_class: str) -> None:
+    if scene_graph.HasRenderer(name):
+        return
+    if renderer_class not in ("", "RenderEngineVtk"):
+        raise ScenarioError(
+            f"cameras: renderer_class '{renderer_class}' is not supported here; "
+            "use RenderEngineVtk"
+        )
+    scene_graph.AddRenderer(name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+
+
+def _add_camera(builder, plant, scene_graph, name, config, scenario) -> dict:
+    if config.X_PB.base_frame not in (None, "", "world"):
+        raise ScenarioError(
+            f"cameras.{name}.X_PB.base_frame: only 'world' is supported, "
+            f"got '{config.X_PB.base_frame}'"
+        )
+    _add_renderer(scene_graph, config.renderer_name, config.renderer_class)
+    color_camera, depth_camera = config.MakeCameras()
+    X_PB = config.X_PB.GetDeterministicValue()
+    sensor = RgbdSensor(
+        parent_id=scene_graph.world_frame_id(),
+        X_PB=X_PB,
+        color_camera=color_camera,
+        depth_camera=depth_camera,
+    )
+    camera = builder.AddNamedSystem(
+        name, RgbdSensorDiscrete(sensor, 1.0 / config.fps, config.label)
+    )
+    builder.Connect(
+        scene_graph.get_query_output_port(), camera.query_object_input_port()
+    )
+    ports = {
+        f"{name}.rgb_image": camera.color_image_output_port(),
+        f"{name}.depth_image_clean": camera.depth_image_32F_output_port(),
+        f"{name}.X_WC": camera.body_pose_in_world_output_port(),
+    }
+    if config.label:
+        ports[f"{name}.label_image"] = camera.label_image_output_port()
+    if scenario.depth_noise.enabled:
+        noise = builder.AddNamedSystem(
+            f"{name}.depth_noise",
+            DepthNoise(
+                scenario.depth_noise, config.width, config.height, scenario.random_seed
+            ),
+        )
+        builder.Connect(camera.depth_image_32F_output_port(), noise.get_input_port())
+        ports[f"{name}.depth_image"] = noise.get_output_port()
+    else:
+        ports[f"{name}.depth_image"] = camera.depth_image_32F_output_port()
+    return ports
+
+
+def _add_panda_controller(builder, plant, scenario: Scenario) -> dict:
+    robot = scenario.robot
+    ctl = scenario.controller
+    instance = plant.GetModelInstanceByName(robot.model_instance)
+    controller_plant = MakeControllerPlant(scenario)
+    nq = controller_plant.num_positions()
+    if nq != 9 or controller_plant.num_actuators() != 9:
+        raise ScenarioError(
+            f"robot '{robot.model_instance}': expected 9 positions and 9 actuators "
+            f"(7 arm + 2 fingers), got {nq} and {controller_plant.num_actuators()}"
+        )
+    for i, jname in enumerate(ARM_JOINTS + FINGER_JOINTS):
+        j = controller_plant.GetJointByName(jname)
+        if j.position_start() != i:
+            raise ScenarioError(f"robot: joint '{jname}' is not position {i}")
+
+    kp = np.r_[np.full(7, ctl.kp_arm), np.full(2, ctl.kp_fingers)]
+    kd = 2.0 * np.sqrt(kp)
+    controller = builder.AddNamedSystem(
+        f"{robot.model_instance}.controller",
+        InverseDynamicsController(
+            controller_plant, kp, np.zeros(9), kd, has_reference_acceleration=False
+        ),
+    )
+    controller.set_name(f"{robot.model_instance}.controller")
+    builder.Connect(
+        plant.get_state_output_port(instance),
+        controller.get_input_port_estimated_state(),
+    )
+    builder.Connect(
+        controller.get_output_port_control(), plant.get_actuation_input_port(instance)
+    )
+
+    params = DifferentialInverseKinematicsParameters(nq, nq)
+    params.set_time_step(ctl.diff_ik_time_step)
+    v_max = np.r_[np.full(7, ctl.joint_speed_limit), np.zeros(2)]
+    params.set_joint_velocity_limits((-v_max, v_max))
+    params.set_joint_position_limits(
+        (
+            controller_plant.GetPositionLowerLimits(),
+            controller_plant.GetPositionUpperLimits(),
+        )
+    )
+    q_nominal = np.r_[robot.home_q, np.zeros(2)]
+    params.set_nominal_joint_position(q_nominal)
+    params.set_joint_centering_gain(
+        np.diag(np.r_[np.full(7, ctl.joint_centering_gain), np.zeros(2)])
+    )
+    diff_ik = builder.AddNamedSystem(
+        f"{robot.model_instance}.diff_ik",
+        DifferentialInverseKinematicsIntegrator(
+            controller_plant,
+            controller_plant.world_frame(),
+            controller_plant.GetFrameByName(EE_FRAME),
+            ctl.diff_ik_time_step,
+            params,
+        ),
+    )
+    # q_desired = [arm q from diff IK (7); width / 2; width / 2].
+    mux = builder.AddSystem(Multiplexer([nq, 1]))
+    select = np.zeros((9, nq + 1))
+    select[:7, :7] = np.eye(7)
+    select[7:, nq] = 0.5
+    q_desired = builder.AddNamedSystem(
+        f"{robot.model_instance}.q_desired", MatrixGain(select)
+    )
+    builder.Connect(diff_ik.GetOutputPort("joint_positions"), mux.get_input_port(0))
+    builder.Connect(mux.get_output_port(), q_desired.get_input_port())
+    interp = builder.AddNamedSystem(
+        f"{robot.model_instance}.desired_state",
+        StateInterpolatorWithDiscreteDerivative(
+            nq, scenario.plant_config.time_step, suppress_initial_transient=True
+        ),
+    )
+    builder.Connect(q_desired.get_output_port(), interp.get_input_port())
+    builder.Connect(interp.get_output_port(), controller.get_input_port_desired_state())
+    # Diff IK integrates from its own state; it is reset from the robot on demand.
+    builder.Connect(
+        plant.get_state_output_port(instance), diff_ik.GetInputPort("robot_state")
+    )
+
+    hand = plant.GetBodyByName(robot.hand_body, instance)
+    ee_pose = builder.AddNamedSystem(
+        f"{robot.model_instance}.ee_pose",
+        FramePose(hand.index(), RigidTransform([0.0, 0.0, robot.tcp_offset])),
+    )
+    builder.Connect(plant.get_body_poses_output_port(), ee_pose.get_input_port())
+    name = robot.model_instance
+    return {
+        "inputs": {
+            f"{name}.X_WE_desired": diff_ik.GetInputPort("X_AE_desired"),
+            f"{name}.gripper_width_desired": mux.get_input_port(1),
+            f"{name}.use_robot_state": diff_ik.GetInputPort("use_robot_state"),
+        },
+        "outputs": {
+            f"{name}.state": plant.get_state_output_port(instance),
+            f"{name}.X_WE": ee_pose.get_output_port(),
+            f"{name}.q_desired": q_desired.get_output_port(),
+        },
+    }
+
+
+def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
+    try:
+        instance = plant.GetModelInstanceByName(obj.name)
+    except RuntimeError as e:
+        raise ScenarioError(
+            f"objects: '{obj.name}' is not a model instance in the directives"
+        ) from e
+    joint = plant.GetJointByName(obj.outcome_joint, instance)
+    base = plant.GetBodyByName(obj.base_body, instance)
+    signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+    opening = builder.AddNamedSystem(
+        f"{obj.name}.{signal}",
+        JointOpening(plant.num_multibody_states(), joint.position_start()),
+    )
+    builder.Connect(plant.get_state_output_port(), opening.get_input_port())
+    pose = builder.AddNamedSystem(
+        f"{obj.name}.ground_truth_pose", FramePose(base.index(), RigidTransform())
+    )
+    builder.Connect(plant.get_body_poses_output_port(), pose.get_input_port())
+    return {
+        f"{obj.name}.{signal}": opening.get_output_port(),
+        f"{obj.name}.ground_truth_X_WO": pose.get_output_port(),
+    }
+
+
+def MakeStation(
+    scenario: Scenario,
+    meshcat: Meshcat | None = None,
+    *,
+    include_cameras: bool = True,
+) -> Diagram:
+    """Builds the station diagram for ``scenario`` (see the module docstring).
+
+    Args:
+        scenario: a loaded :class:`~lfd_drake.scenario.Scenario`.
+        meshcat: if given, the plant is visualised there (scenario.visualization).
+        include_cameras: set False to leave out every camera (physics-only runs).
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    plant.set_name("plant")
+    scene_graph.set_name("scene_graph")
+    parser = Parser(plant)
+    ConfigurePackageMap(parser)
+    ProcessModelDirectives(
+        ModelDirectives(directives=scenario.directives), plant, parser
+    )
+    try:
+        panda = plant.GetModelInstanceByName(scenario.robot.model_instance)
+    except RuntimeError as e:
+        raise ScenarioError(
+            f"robot.model_instance: '{scenario.robot.model_instance}' is not a model "
+            "instance in the directives"
+        ) from e
+    _add_ee_frame(plant, panda, scenario)
+    plant.Finalize()
+
+    inputs: dict = {}
+    outputs: dict = {}
+    robot_ports = _add_panda_controller(builder, plant, scenario)
+    inputs.update(robot_ports["inputs"])
+    outputs.update(robot_ports["outputs"])
+    for obj in scenario.objects:
+        outputs.update(_object_ports(builder, plant, obj))
+    if include_cameras:
+        for name, config in scenario.cameras.items():
+            outputs.update(
+                _add_camera(builder, plant, scene_graph, name, config, scenario)
+            )
+    if meshcat is not None:
+        ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat)
+
+    outputs["plant.state"] = plant.get_state_output_port()
+    outputs["body_poses"] = plant.get_body_poses_output_port()
+    outputs["query_object"] = scene_graph.get_query_output_port()
+    outputs["contact_results"] = plant.get_contact_results_output_port()
+    for name, port in inputs.items():
+        builder.ExportInput(port, name)
+    for name, port in outputs.items():
+        builder.ExportOutput(port, name)
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return diagram
+
+
+def GetPlant(station: Diagram) -> MultibodyPlant:
+    """The station's ``MultibodyPlant``."""
+    return station.GetSubsystemByName("plant")
+
+
+def RandomizeObjects(
+    station: Diagram,
+    station_context: Context,
+    scenario: Scenario,
+    rng: np.random.Generator,
+    openings: dict[str, float] | None = None,
+) -> dict[str, RigidTransform]:
+    """Draws each object's pose from the scenario's ranges and sets its opening.
+
+    ``openings`` overrides ``initial_opening`` per object name. Returns the drawn
+    ``X_WO`` per object.
+    """
+    plant = GetPlant(station)
+    plant_context = station.GetMutableSubsystemContext(plant, station_context)
+    poses = {}
+    for obj in scenario.objects:
+        instance = plant.GetModelInstanceByName(obj.name)
+        base = plant.GetBodyByName(obj.base_body, instance)
+        x = rng.uniform(*obj.x_range)
+        y = rng.uniform(*obj.y_range)
+        yaw = np.radians(rng.uniform(*obj.yaw_range_deg))
+        X_WO = RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, 0.0])
+        if base.is_floating_base_body():
+            plant.SetFreeBodyPose(plant_context, base, X_WO)
+        else:
+            raise ScenarioError(
+                f"objects: '{obj.name}.{obj.base_body}' is not a free body; its pose "
+                "cannot be randomised"
+            )
+        opening = (openings or {}).get(obj.name, obj.initial_opening)
+        joint = plant.GetJointByName(obj.outcome_joint, instance)
+        q = plant.GetPositions(plant_context).copy()
+        q[joint.position_start()] = opening
+        plant.SetPositions(plant_context, q)
+        poses[obj.name] = X_WO
+    return poses
+
+
+def ResetRobot(
+    station: Diagram,
+    station_context: Context,
+    scenario: Scenario,
+    q_arm: np.ndarray | None = None,
+) -> RigidTransform:
+    """Puts the Panda at ``q_arm`` (default home) at rest, with the controller,
+    differential IK and desired-state interpolator consistent with it.
+
+    Returns the end-effector pose ``X_WE`` there, a natural value to fix on
+    ``panda.X_WE_desired`` for holding still.
+    """
+    robot = scenario.robot
+    q_arm = np.asarray(robot.home_q if q_arm is None else q_arm, dtype=float)
+    plant = GetPlant(station)
+    plant_context = station.GetMutableSubsystemContext(plant, station_context)
+    panda = plant.GetModelInstanceByName(robot.model_instance)
+    w = robot.initial_gripper_width / 2
+    q = np.r_[q_arm, w, w]
+    plant.SetPositions(plant_context, panda, q)
+    plant.SetVelocities(plant_context, panda, np.zeros(9))
+    name = robot.model_instance
+    diff_ik = station.GetSubsystemByName(f"{name}.diff_ik")
+    diff_ik.SetPositions(
+        station.GetMutableSubsystemContext(diff_ik, station_context), q
+    )
+    interp = station.GetSubsystemByName(f"{name}.desired_state")
+    interp.set_initial_position(station.GetMutableSubsystemContext(interp, station_context), q)
+    hand = plant.GetBodyByName(robot.hand_body, panda)
+    X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
+    return X_WH @ RigidTransform([0.0, 0.0, robot.tcp_offset])
+
+
+def StationInstances(station: Diagram) -> dict[str, ModelInstanceIndex]:
+    """Model instance indices by name."""
+    plant = GetPlant(station)
+    return {
+        plant.GetModelInstanceName(ModelInstanceIndex(i)): ModelInstanceIndex(i)
+        for i in range(plant.num_model_instances())
+    }
+
+
+def SolveInverseKinematics(
+    scenario: Scenario,
+    X_WE: RigidTransform,
+    q_guess: np.ndarray | None = None,
+    *,
+    position_tolerance: float = 1e-3,
+    orientation_tolerance: float = 0.02,
+    controller_plant: MultibodyPlant | None = None,
+) -> np.ndarray | None:
+    """Arm joint positions (7) that put E at ``X_WE``, or None when none is found.
+
+    Solved globally (nonlinear program, joint limits, cost toward ``q_guess`` or
+    home) on the controller plant with its own context, so no simulation context is
+    touched.
+    """
+    from pydrake.multibody.inverse_kinematics import InverseKinematics
+    from pydrake.solvers import Solve
+
+    plant = controller_plant or MakeControllerPlant(scenario)
+    context = plant.CreateDefaultContext()
+    ik = InverseKinematics(plant, context, with_joint_limits=True)
+    p = X_WE.translation()
+    frame_E = plant.GetFrameByName(EE_FRAME)
+    ik.AddPositionConstraint(
+        frame_E,
+        np.zeros(3),
+        plant.world_frame(),
+        p - position_tolerance,
+        p + position_tolerance,
+    )
+    ik.AddOrientationConstraint(
+        frame_E,
+        RotationMatrix(),
+        plant.world_frame(),
+        X_WE.rotation(),
+        orientation_tolerance,
+    )
+    q = ik.q()
+    q0 = np.r_[scenario.robot.home_q if q_guess is None else q_guess, 0.0, 0.0]
+    prog = ik.get_mutable_prog()
+    prog.AddQuadraticErrorCost(np.eye(9), q0, q)
+    prog.SetInitialGuess(q, q0)
+    result = Solve(prog)
+    if not result.is_success():
+        return None
+    return result.GetSolution(q)[:7]
