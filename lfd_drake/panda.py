@@ -35,7 +35,10 @@ PANDA_PACKAGE = "lfd_drake_panda"
 #: The model file inside that package.
 PANDA_URDF = "panda_arm_hand.urdf"
 #: Bump when the conversion below changes; it is part of the cache key.
-_CONVERSION_VERSION = "3"
+_CONVERSION_VERSION = "4"
+#: Visual meshes are decimated to at most this many triangles each: the camera
+#: renders them every frame and Meshcat replays embed them.
+VISUAL_MAX_FACES = 4000
 
 #: Arm joints, in order, and the two finger joints.
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -96,12 +99,14 @@ def _source_key(src: Path) -> str:
     return h.hexdigest()[:12]
 
 
-def _export_obj(mesh_file: Path, out_file: Path) -> None:
+def _export_obj(mesh_file: Path, out_file: Path, max_faces: int | None = None) -> None:
     import trimesh
 
     loaded = trimesh.load(str(mesh_file), force="mesh", process=True)
     # Drop texture/material info: Drake colours the mesh from the URDF material.
     mesh = trimesh.Trimesh(vertices=loaded.vertices, faces=loaded.faces, process=True)
+    if max_faces is not None and len(mesh.faces) > max_faces:
+        mesh = mesh.simplify_quadric_decimation(face_count=max_faces)
     mesh.fix_normals()
     text = trimesh.exchange.obj.export_obj(
         mesh, include_normals=True, include_color=False, include_texture=False
@@ -136,7 +141,8 @@ def _convert(src: Path, dst: Path) -> None:
                 stem = Path(rel).stem
                 out_name = f"meshes/{stem}_{role}.obj"
                 if out_name not in converted:
-                    _export_obj(src / rel, dst / out_name)
+                    limit = VISUAL_MAX_FACES if role == "visual" else None
+                    _export_obj(src / rel, dst / out_name, limit)
                     converted[out_name] = rel
                 mesh.set("filename", out_name)
             if role == "visual":

@@ -15,7 +15,6 @@ Unknown fields and bad values fail with a :class:`ScenarioError` that names the 
 (or ``<data>``) and the field.
 """
 
-
 import dataclasses as dc
 from pathlib import Path
 

@@ -52,7 +52,9 @@ def _Ry(theta: float) -> RotationMatrix:
     return RotationMatrix.MakeYRotation(theta)
 
 
-def _about_hinge(geom: HingedLidGeometry, theta: float, p_lid: np.ndarray) -> np.ndarray:
+def _about_hinge(
+    geom: HingedLidGeometry, theta: float, p_lid: np.ndarray
+) -> np.ndarray:
     """A point given in the closed-lid hinge frame, rotated with the lid by theta."""
     h = np.array([geom.hinge_x, 0.0, geom.hinge_z])
     return h + _Ry(theta) @ np.asarray(p_lid, dtype=float)
@@ -183,6 +185,8 @@ def close_lid_keyposes(
     return times, poses, names
 
 
-def to_world(X_WO: RigidTransform, poses_O: list[RigidTransform]) -> list[RigidTransform]:
+def to_world(
+    X_WO: RigidTransform, poses_O: list[RigidTransform]
+) -> list[RigidTransform]:
     """Maps poses ``X_OE`` to ``X_WE``."""
     return [X_WO @ X for X in poses_O]

@@ -67,11 +67,13 @@ from pydrake.systems.primitives import (
     MatrixGain,
     Multiplexer,
     StateInterpolatorWithDiscreteDerivative,
+    ZeroOrderHold,
 )
 from pydrake.systems.sensors import (
     ImageDepth32F,
+    ImageLabel16I,
+    ImageRgba8U,
     RgbdSensor,
-    RgbdSensorDiscrete,
 )
 from pydrake.visualization import ApplyVisualizationConfig
 
@@ -246,6 +248,12 @@ def _add_renderer(scene_graph, name: str, renderer_class: str) -> None:
 
 
 def _add_camera(builder, plant, scene_graph, name, config, scenario) -> dict:
+    """An RgbdSensor sampled at ``config.fps`` by zero-order holds.
+
+    Only the images the config asks for (``rgb``, ``depth``, ``label``) are held
+    and so rendered: each costs a render per sample (about 70, 20 and 30 ms at
+    640x480 here), so a perception-only camera leaves colour off.
+    """
     if config.X_PB.base_frame not in (None, "", "world"):
         raise ScenarioError(
             f"cameras.{name}.X_PB.base_frame: only 'world' is supported, "
@@ -254,36 +262,52 @@ def _add_camera(builder, plant, scene_graph, name, config, scenario) -> dict:
     _add_renderer(scene_graph, config.renderer_name, config.renderer_class)
     color_camera, depth_camera = config.MakeCameras()
     X_PB = config.X_PB.GetDeterministicValue()
-    sensor = RgbdSensor(
-        parent_id=scene_graph.world_frame_id(),
-        X_PB=X_PB,
-        color_camera=color_camera,
-        depth_camera=depth_camera,
-    )
-    camera = builder.AddNamedSystem(
-        name, RgbdSensorDiscrete(sensor, 1.0 / config.fps, config.label)
+    sensor = builder.AddNamedSystem(
+        name,
+        RgbdSensor(
+            parent_id=scene_graph.world_frame_id(),
+            X_PB=X_PB,
+            color_camera=color_camera,
+            depth_camera=depth_camera,
+        ),
     )
     builder.Connect(
-        scene_graph.get_query_output_port(), camera.query_object_input_port()
+        scene_graph.get_query_output_port(), sensor.query_object_input_port()
     )
-    ports = {
-        f"{name}.rgb_image": camera.color_image_output_port(),
-        f"{name}.depth_image_clean": camera.depth_image_32F_output_port(),
-        f"{name}.X_WC": camera.body_pose_in_world_output_port(),
-    }
-    if config.label:
-        ports[f"{name}.label_image"] = camera.label_image_output_port()
-    if scenario.depth_noise.enabled:
-        noise = builder.AddNamedSystem(
-            f"{name}.depth_noise",
-            DepthNoise(
-                scenario.depth_noise, config.width, config.height, scenario.random_seed
-            ),
+    period = 1.0 / config.fps
+
+    def held(port, model, signal: str):
+        zoh = builder.AddNamedSystem(
+            f"{name}.{signal}_hold",
+            ZeroOrderHold(period, AbstractValue.Make(model), config.capture_offset),
         )
-        builder.Connect(camera.depth_image_32F_output_port(), noise.get_input_port())
-        ports[f"{name}.depth_image"] = noise.get_output_port()
-    else:
-        ports[f"{name}.depth_image"] = camera.depth_image_32F_output_port()
+        builder.Connect(port, zoh.get_input_port())
+        return zoh.get_output_port()
+
+    w, h = config.width, config.height
+    ports = {f"{name}.X_WC": sensor.body_pose_in_world_output_port()}
+    if config.rgb:
+        ports[f"{name}.rgb_image"] = held(
+            sensor.color_image_output_port(), ImageRgba8U(w, h), "rgb_image"
+        )
+    if config.label:
+        ports[f"{name}.label_image"] = held(
+            sensor.label_image_output_port(), ImageLabel16I(w, h), "label_image"
+        )
+    if config.depth:
+        clean = held(
+            sensor.depth_image_32F_output_port(), ImageDepth32F(w, h), "depth_image"
+        )
+        ports[f"{name}.depth_image_clean"] = clean
+        if scenario.depth_noise.enabled:
+            noise = builder.AddNamedSystem(
+                f"{name}.depth_noise",
+                DepthNoise(scenario.depth_noise, w, h, scenario.random_seed),
+            )
+            builder.Connect(clean, noise.get_input_port())
+            ports[f"{name}.depth_image"] = noise.get_output_port()
+        else:
+            ports[f"{name}.depth_image"] = clean
     return ports
 
 
@@ -544,7 +568,9 @@ def ResetRobot(
         station.GetMutableSubsystemContext(diff_ik, station_context), q
     )
     interp = station.GetSubsystemByName(f"{name}.desired_state")
-    interp.set_initial_position(station.GetMutableSubsystemContext(interp, station_context), q)
+    interp.set_initial_position(
+        station.GetMutableSubsystemContext(interp, station_context), q
+    )
     hand = plant.GetBodyByName(robot.hand_body, panda)
     X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
     return X_WH @ RigidTransform([0.0, 0.0, robot.tcp_offset])

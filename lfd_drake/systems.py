@@ -72,5 +72,5 @@ def MakePosePath(times, poses: list[RigidTransform]) -> PiecewisePose:
         quats.append(q)
     return PiecewisePose.MakeCubicLinearWithEndLinearVelocity(
         list(times),
-        [RigidTransform(q, X.translation()) for q, X in zip(quats, poses)],
+        [RigidTransform(q, X.translation()) for q, X in zip(quats, poses, strict=True)],
     )

@@ -1,0 +1,94 @@
+"""The ``lfd-drake`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from lfd_drake import DIAGRAMS_DIR
+
+
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="write the camera's RGB, depth and label images")
+    p.add_argument("--scenario", default=str(DIAGRAMS_DIR / "box1.scenario.yaml"))
+    p.add_argument("--data", default=None, help="inline YAML layered over the file")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--camera", default="camera")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--opening", action="append", help="NAME=VALUE initial opening, repeatable"
+    )
+
+    def run(args):
+        from lfd_drake.render import render_main
+
+        return render_main(args)
+
+    p.set_defaults(func=run)
+
+
+def _add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="replay a saved trajectory in Meshcat")
+    p.add_argument("file", nargs="?", help="trajectory .npz (omit with --list)")
+    p.add_argument("--list", metavar="DIR", help="list trajectory files under DIR")
+    p.add_argument("--html", metavar="OUT", help="write a self-contained HTML replay")
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=None,
+        help="seconds to keep the live Meshcat up "
+        "(default: until Enter, 0 with --html)",
+    )
+
+    def run(args):
+        from lfd_drake.replay import replay_main
+
+        return replay_main(args)
+
+    p.set_defaults(func=run)
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
+    p.add_argument("what", choices=["station"])
+    p.add_argument("--scenario", default=str(DIAGRAMS_DIR / "box1.scenario.yaml"))
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--cores", type=int, default=1, help="pin to this many cores (0: no pinning)"
+    )
+    p.add_argument("--json", action="store_true")
+
+    def run(args):
+        from lfd_drake.bench import bench_main
+
+        return bench_main(args)
+
+    p.set_defaults(func=run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lfd-drake",
+        description="Learning from demonstration on a simulated Panda in Drake.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_render(sub)
+    _add_replay(sub)
+    _add_bench(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError) as e:
+        print(f"lfd-drake {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,240 @@
+"""One built diagram that runs many episodes: station + pose trajectory + logging.
+
+:class:`EpisodeRunner` builds the station once with a
+:class:`~lfd_drake.systems.PoseTrajectorySource` on ``panda.X_WE_desired``, and
+for each episode resets a fresh context (object pose and opening drawn from the
+scenario's seeded distribution, robot put at the path's first pose by IK), swaps
+in the episode's path and simulates it. Demonstration recording, scripted checks,
+benchmarks and RL rollouts all run through it.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from lfd_drake.replay import AddTrajectoryLogger, TrajectoryLog
+from lfd_drake.scenario import Scenario
+from lfd_drake.scripted import (
+    OBJECT_GEOMETRY,
+    LidPathParams,
+    close_lid_keyposes,
+    open_lid_keyposes,
+    to_world,
+)
+from lfd_drake.station import (
+    GetPlant,
+    MakeControllerPlant,
+    MakeStation,
+    RandomizeObjects,
+    ResetRobot,
+    SolveInverseKinematics,
+)
+from lfd_drake.systems import MakePosePath, PoseTrajectorySource
+
+
+@dc.dataclass
+class EpisodeResult:
+    """What one episode produced (ground truth is for evaluation only)."""
+
+    X_WO: dict[str, RigidTransform]
+    final_opening: dict[str, float]
+    opening_times: np.ndarray
+    openings: dict[str, np.ndarray]
+    object_displacement: dict[str, float]
+    sim_seconds: float
+    wall_seconds: float
+    trajectory: TrajectoryLog | None = None
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_seconds / max(self.wall_seconds, 1e-9)
+
+
+class EpisodeRunner:
+    """Builds the diagram once; :meth:`Run` simulates one episode in a new context."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        meshcat: Meshcat | None = None,
+        include_cameras: bool = True,
+        record_period: float | None = 1.0 / 30.0,
+        opening_log_period: float = 0.05,
+    ) -> None:
+        self.scenario = scenario
+        builder = DiagramBuilder()
+        self.station = builder.AddNamedSystem(
+            "station",
+            MakeStation(scenario, meshcat=meshcat, include_cameras=include_cameras),
+        )
+        first = RigidTransform()
+        self.source = PoseTrajectorySource.AddToBuilder(
+            builder, self.station, MakePosePath([0.0, 1.0], [first, first])
+        )
+        robot = scenario.robot.model_instance
+        builder.ExportInput(
+            self.station.GetInputPort(f"{robot}.gripper_width_desired"), "gripper"
+        )
+        builder.ExportInput(
+            self.station.GetInputPort(f"{robot}.use_robot_state"), "use_robot_state"
+        )
+        self._opening_loggers = {}
+        for obj in scenario.objects:
+            signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+            self._opening_loggers[obj.name] = LogVectorOutput(
+                self.station.GetOutputPort(f"{obj.name}.{signal}"),
+                builder,
+                opening_log_period,
+            )
+        self.logger = (
+            AddTrajectoryLogger(builder, self.station, record_period)
+            if record_period
+            else None
+        )
+        self.diagram = builder.Build()
+        self.controller_plant = MakeControllerPlant(scenario)
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(scenario.simulator_config, self.simulator)
+
+    def Reset(
+        self,
+        rng: np.random.Generator,
+        openings: dict[str, float] | None = None,
+    ):
+        """Fresh context with objects drawn from the scenario; returns ``X_WO``s."""
+        context = self.diagram.CreateDefaultContext()
+        self.simulator.reset_context(context)
+        station_context = self.station.GetMyMutableContextFromRoot(context)
+        X_WO = RandomizeObjects(
+            self.station, station_context, self.scenario, rng, openings
+        )
+        self.diagram.GetInputPort("gripper").FixValue(
+            context, [self.scenario.robot.initial_gripper_width]
+        )
+        self.diagram.GetInputPort("use_robot_state").FixValue(context, False)
+        return X_WO
+
+    def Run(
+        self,
+        times: list[float],
+        poses_W: list[RigidTransform],
+        *,
+        rng: np.random.Generator | None = None,
+        openings: dict[str, float] | None = None,
+        settle: float = 1.5,
+        duration: float | None = None,
+        X_WO: dict | None = None,
+        metadata: dict | None = None,
+    ) -> EpisodeResult:
+        """Simulates one path (already in the world frame) from a reset context.
+
+        If ``X_WO`` is None, the context is reset first with ``rng``/``openings``.
+        The robot starts at rest at an IK solution of the path's first pose. The
+        simulation runs to the path's end plus ``settle`` seconds, or for
+        ``duration`` seconds when given.
+        """
+        if X_WO is None:
+            X_WO = self.Reset(
+                rng if rng is not None else np.random.default_rng(0), openings
+            )
+        context = self.simulator.get_mutable_context()
+        station_context = self.station.GetMyMutableContextFromRoot(context)
+        q0 = SolveInverseKinematics(
+            self.scenario, poses_W[0], controller_plant=self.controller_plant
+        )
+        if q0 is None:
+            raise RuntimeError(
+                f"no IK solution for the path's first pose {poses_W[0].translation()}"
+            )
+        ResetRobot(self.station, station_context, self.scenario, q0)
+        self.source.SetTrajectory(
+            self.source.GetMyMutableContextFromRoot(context),
+            MakePosePath(times, poses_W),
+        )
+        plant = GetPlant(self.station)
+        plant_context = plant.GetMyContextFromRoot(context)
+        start = {
+            name: plant.EvalBodyPoseInWorld(
+                plant_context,
+                plant.GetBodyByName(o.base_body, plant.GetModelInstanceByName(name)),
+            ).translation()
+            for name, o in ((o.name, o) for o in self.scenario.objects)
+        }
+        self.simulator.Initialize()
+        t_end = times[-1] + settle if duration is None else float(duration)
+        wall = time.perf_counter()
+        self.simulator.AdvanceTo(t_end)
+        wall = time.perf_counter() - wall
+        openings_log, final, moved = {}, {}, {}
+        t_open = None
+        for obj in self.scenario.objects:
+            log = self._opening_loggers[obj.name].FindLog(context)
+            t_open = np.array(log.sample_times())
+            openings_log[obj.name] = np.array(log.data()[0])
+            signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+            final[obj.name] = float(
+                self.station.GetOutputPort(f"{obj.name}.{signal}").Eval(
+                    station_context
+                )[0]
+            )
+            X_now = self.station.GetOutputPort(f"{obj.name}.ground_truth_X_WO").Eval(
+                station_context
+            )
+            moved[obj.name] = float(
+                np.linalg.norm(X_now.translation() - start[obj.name])
+            )
+        traj = None
+        if self.logger is not None:
+            traj = TrajectoryLog.FromLogger(
+                self.logger,
+                context,
+                self.scenario,
+                metadata,
+                num_positions=plant.num_positions(),
+            )
+        return EpisodeResult(
+            X_WO=X_WO,
+            final_opening=final,
+            opening_times=t_open if t_open is not None else np.zeros(0),
+            openings=openings_log,
+            object_displacement=moved,
+            sim_seconds=t_end,
+            wall_seconds=wall,
+            trajectory=traj,
+        )
+
+    def RunScripted(
+        self,
+        object_name: str,
+        skill: str,
+        *,
+        rng: np.random.Generator,
+        params: LidPathParams | None = None,
+        **kwargs,
+    ) -> EpisodeResult:
+        """The scripted (no learning) open/close path of ``object_name``."""
+        if skill not in ("open", "close"):
+            raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+        geom = OBJECT_GEOMETRY[object_name]
+        start_opening = 0.0 if skill == "open" else geom.max_angle
+        X_WO = self.Reset(rng, {object_name: start_opening})
+        fn = open_lid_keyposes if skill == "open" else close_lid_keyposes
+        times, poses_O, names = fn(geom, params)
+        meta = {"object": object_name, "skill": skill, "phases": names}
+        meta.update(kwargs.pop("metadata", {}) or {})
+        return self.Run(
+            times,
+            to_world(X_WO[object_name], poses_O),
+            X_WO=X_WO,
+            metadata=meta,
+            **kwargs,
+        )

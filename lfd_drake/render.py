@@ -1,0 +1,137 @@
+"""What the robot sees: the camera's RGB, depth and label images side by side."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lfd_drake.scenario import LoadScenario, Scenario
+
+
+def CaptureCameraImages(
+    scenario: Scenario,
+    *,
+    camera: str = "camera",
+    seed: int | None = None,
+    openings: dict[str, float] | None = None,
+    q_arm: np.ndarray | None = None,
+) -> dict:
+    """Builds the station, draws the objects, and renders one frame of ``camera``.
+
+    Returns ``rgb`` (H, W, 3) uint8 (if the camera has colour), ``depth`` (H, W)
+    float32 [m] with the noise model, ``depth_clean``, ``label`` (H, W) int16 and
+    ``X_WO`` per object; plus ``station`` and ``context`` for further queries.
+    """
+    from pydrake.systems.analysis import Simulator
+
+    from lfd_drake.station import MakeStation, RandomizeObjects, ResetRobot
+
+    if camera not in scenario.cameras:
+        raise ValueError(
+            f"camera '{camera}' is not in the scenario (cameras: "
+            f"{sorted(scenario.cameras)})"
+        )
+    station = MakeStation(scenario)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    rng = np.random.default_rng(scenario.random_seed if seed is None else seed)
+    X_WO = RandomizeObjects(station, context, scenario, rng, openings)
+    X_WE = ResetRobot(station, context, scenario, q_arm)
+    robot = scenario.robot.model_instance
+    station.GetInputPort(f"{robot}.X_WE_desired").FixValue(context, X_WE)
+    station.GetInputPort(f"{robot}.gripper_width_desired").FixValue(
+        context, [scenario.robot.initial_gripper_width]
+    )
+    station.GetInputPort(f"{robot}.use_robot_state").FixValue(context, False)
+    simulator.Initialize()
+    # The camera's holds sample at t = 0 in the first step.
+    simulator.AdvanceTo(1e-4)
+    out: dict = {"X_WO": X_WO, "station": station, "context": context}
+    ports = {p.get_name() for p in _output_ports(station)}
+    if f"{camera}.rgb_image" in ports:
+        rgba = station.GetOutputPort(f"{camera}.rgb_image").Eval(context).data
+        out["rgb"] = np.array(rgba[:, :, :3])
+    if f"{camera}.depth_image" in ports:
+        out["depth"] = np.array(
+            station.GetOutputPort(f"{camera}.depth_image").Eval(context).data[:, :, 0]
+        )
+        out["depth_clean"] = np.array(
+            station.GetOutputPort(f"{camera}.depth_image_clean")
+            .Eval(context)
+            .data[:, :, 0]
+        )
+    if f"{camera}.label_image" in ports:
+        out["label"] = np.array(
+            station.GetOutputPort(f"{camera}.label_image").Eval(context).data[:, :, 0]
+        )
+    return out
+
+
+def _output_ports(system):
+    return [system.get_output_port(i) for i in range(system.num_output_ports())]
+
+
+def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
+    """Writes RGB | depth | label side by side as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [k for k in ("rgb", "depth", "label") if k in images]
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4.6))
+    axes = np.atleast_1d(axes)
+    for ax, key in zip(axes, panels, strict=True):
+        img = images[key]
+        if key == "rgb":
+            ax.imshow(img)
+        elif key == "depth":
+            shown = np.where(np.isfinite(img), img, np.nan)
+            im = ax.imshow(shown, cmap="viridis")
+            fig.colorbar(im, ax=ax, fraction=0.035, label="depth [m] (white: none)")
+        else:
+            labels = img.astype(int)
+            im = ax.imshow(np.where(labels >= 32000, -1, labels), cmap="tab20")
+        ax.set_title(key)
+        ax.axis("off")
+    if "segmentation" in images:
+        seg = images["segmentation"]
+        axes[0].contour(seg.astype(float), levels=[0.5], colors="magenta")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def render_main(args) -> int:
+    scenario = LoadScenario(filename=args.scenario, data=args.data)
+    openings = {}
+    for item in args.opening or []:
+        name, _, value = item.partition("=")
+        if not value:
+            raise SystemExit(f"--opening expects NAME=VALUE, got '{item}'")
+        openings[name] = float(value)
+    images = CaptureCameraImages(
+        scenario, camera=args.camera, seed=args.seed, openings=openings
+    )
+    path = SaveCameraFigure(images, args.out, title=f"{args.scenario} seed {args.seed}")
+    stats = {}
+    if "label" in images and "depth" in images:
+        station = images["station"]
+        from lfd_drake.station import GetPlant
+
+        plant = GetPlant(station)
+        for obj in scenario.objects:
+            instance = plant.GetModelInstanceByName(obj.name)
+            ids = [int(b) for b in plant.GetBodyIndices(instance)]
+            mask = np.isin(images["label"], ids) & np.isfinite(images["depth"])
+            stats[obj.name] = int(mask.sum())
+    print(f"wrote {path}")
+    for name, n in stats.items():
+        print(f"  {name}: {n} depth pixels on its label")
+    return 0

@@ -1,0 +1,275 @@
+"""Save any simulation as a small trajectory file and replay it in Meshcat.
+
+A trajectory file (``.npz``) holds the plant's generalized positions over time, the
+scenario it came from (YAML text) and free-form metadata (JSON). Replaying rebuilds
+the scenario's plant alone (no controller, no camera), poses it frame by frame into a
+Meshcat recording (time slider), and can write Meshcat's self-contained HTML page.
+
+Typical use::
+
+    builder = DiagramBuilder()
+    station = builder.AddSystem(MakeStation(scenario))
+    logger = AddTrajectoryLogger(builder, station)
+    ...simulate...
+    log = TrajectoryLog.FromLogger(logger, context, scenario, {"skill": "open"})
+    log.save("out/run.npz")
+
+    lfd-drake replay out/run.npz --html out/run.html
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses as dc
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.systems.framework import Context, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from lfd_drake.scenario import DumpScenario, LoadScenario, Scenario
+
+#: Format version written into every trajectory file.
+TRAJECTORY_FORMAT = 1
+
+
+def atomic_write_bytes(path: Path, data: bytes, *, overwrite: bool = False) -> None:
+    """Writes ``data`` to ``path`` through a temporary file and a rename.
+
+    Refuses to replace an existing file unless ``overwrite``.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def AddTrajectoryLogger(
+    builder: DiagramBuilder, station, period: float = 1.0 / 30.0
+) -> VectorLogSink:
+    """Logs the station's ``plant.state`` every ``period`` seconds."""
+    logger = LogVectorOutput(station.GetOutputPort("plant.state"), builder, period)
+    logger.set_name("trajectory_logger")
+    return logger
+
+
+@dc.dataclass
+class TrajectoryLog:
+    """Plant positions over time and where they came from."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    scenario_yaml: str
+    metadata: dict = dc.field(default_factory=dict)
+
+    @staticmethod
+    def FromLogger(
+        logger: VectorLogSink,
+        root_context: Context,
+        scenario: Scenario,
+        metadata: dict | None = None,
+        num_positions: int | None = None,
+    ) -> TrajectoryLog:
+        """Reads a logger added by :func:`AddTrajectoryLogger`."""
+        log = logger.FindLog(root_context)
+        data = log.data()
+        nq = num_positions
+        if nq is None:
+            nq = _positions_of_state(scenario, data.shape[0])
+        return TrajectoryLog(
+            times=np.array(log.sample_times()),
+            positions=np.array(data[:nq].T),
+            scenario_yaml=DumpScenario(scenario),
+            metadata=dict(metadata or {}),
+        )
+
+    def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
+        """Writes the ``.npz`` atomically; never replaces a file unless asked."""
+        buf = io.BytesIO()
+        np.savez_compressed(
+            buf,
+            format=np.array(TRAJECTORY_FORMAT),
+            times=self.times,
+            positions=self.positions,
+            scenario_yaml=np.array(self.scenario_yaml),
+            metadata=np.array(json.dumps(self.metadata)),
+        )
+        atomic_write_bytes(Path(path), buf.getvalue(), overwrite=overwrite)
+        return Path(path)
+
+    @staticmethod
+    def load(path: str | Path) -> TrajectoryLog:
+        """Reads a trajectory file; raises ValueError naming the file when it is not
+        one (truncated, foreign or of another format version)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                fmt = int(f["format"])
+                if fmt != TRAJECTORY_FORMAT:
+                    raise ValueError(
+                        f"{path}: trajectory format {fmt}, expected {TRAJECTORY_FORMAT}"
+                    )
+                log = TrajectoryLog(
+                    times=np.array(f["times"]),
+                    positions=np.array(f["positions"]),
+                    scenario_yaml=str(f["scenario_yaml"]),
+                    metadata=json.loads(str(f["metadata"])),
+                )
+        except FileNotFoundError:
+            raise
+        except ValueError as e:
+            if str(e).startswith(str(path)):
+                raise
+            raise ValueError(f"{path}: not a readable trajectory file ({e})") from e
+        except (OSError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{path}: not a readable trajectory file ({e})") from e
+        if log.positions.ndim != 2 or log.positions.shape[0] != log.times.shape[0]:
+            raise ValueError(
+                f"{path}: positions {log.positions.shape} do not match "
+                f"times {log.times.shape}"
+            )
+        return log
+
+    def scenario(self) -> Scenario:
+        return LoadScenario(data=self.scenario_yaml)
+
+
+def _positions_of_state(scenario: Scenario, num_states: int) -> int:
+    plant, _ = _make_plant(scenario)
+    if plant.num_multibody_states() != num_states:
+        raise ValueError(
+            f"logged state has {num_states} entries, the scenario's plant "
+            f"{plant.num_multibody_states()}"
+        )
+    return plant.num_positions()
+
+
+def _make_plant(scenario: Scenario, builder: DiagramBuilder | None = None):
+    from lfd_drake.station import ConfigurePackageMap
+
+    builder = builder or DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(
+        builder, scenario.plant_config.time_step
+    )
+    parser = Parser(plant)
+    ConfigurePackageMap(parser)
+    ProcessModelDirectives(
+        ModelDirectives(directives=scenario.directives), plant, parser
+    )
+    plant.Finalize()
+    return plant, scene_graph
+
+
+def ReplayInMeshcat(
+    log: TrajectoryLog,
+    meshcat: Meshcat,
+    *,
+    html_out: str | Path | None = None,
+    overwrite: bool = False,
+) -> Path | None:
+    """Poses the log's plant frame by frame into a Meshcat recording.
+
+    The recording is published (Meshcat's animation with a time slider). With
+    ``html_out``, Meshcat's self-contained HTML page is written there too.
+    """
+    scenario = log.scenario()
+    builder = DiagramBuilder()
+    plant, scene_graph = _make_plant(scenario, builder)
+    if plant.num_positions() != log.positions.shape[1]:
+        raise ValueError(
+            f"trajectory has {log.positions.shape[1]} positions per frame, its "
+            f"scenario's plant {plant.num_positions()}"
+        )
+    params = MeshcatVisualizerParams(
+        role=Role.kIllustration, delete_on_initialization_event=False
+    )
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    vis_context = visualizer.GetMyContextFromRoot(context)
+    meshcat.Delete()
+    visualizer.StartRecording(set_transforms_while_recording=False)
+    for t, q in zip(log.times, log.positions, strict=True):
+        context.SetTime(float(t))
+        plant.SetPositions(plant_context, q)
+        visualizer.ForcedPublish(vis_context)
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    if html_out is None:
+        return None
+    html = meshcat.StaticHtml()
+    atomic_write_bytes(Path(html_out), html.encode(), overwrite=overwrite)
+    return Path(html_out)
+
+
+def replay_main(args) -> int:
+    """``lfd-drake replay``: list, replay live, or export HTML."""
+    if args.list:
+        files = sorted(Path(args.list).rglob("*.npz"))
+        for f in files:
+            try:
+                log = TrajectoryLog.load(f)
+            except ValueError as e:
+                print(f"{f}  (unreadable: {e})")
+                continue
+            meta = ", ".join(
+                f"{k}={v}" for k, v in log.metadata.items() if k != "phases"
+            )
+            print(f"{f}  {log.times[-1]:.1f} s  {meta}")
+        if not files:
+            print(f"no trajectory files under {args.list}")
+        return 0
+    if not args.file:
+        raise ValueError("replay: give a trajectory FILE or --list DIR")
+    from pydrake.geometry import StartMeshcat
+
+    log = TrajectoryLog.load(args.file)
+    meshcat = StartMeshcat()
+    out = ReplayInMeshcat(log, meshcat, html_out=args.html, overwrite=args.overwrite)
+    if out is not None:
+        print(f"wrote {out}")
+    print(f"replaying {args.file} at {meshcat.web_url()} (use the animation slider)")
+    wait = args.wait if args.wait is not None else (0.0 if args.html else None)
+    if wait is None:
+        with contextlib.suppress(EOFError):
+            input("press Enter to quit ")
+    elif wait > 0:
+        import time
+
+        time.sleep(wait)
+    return 0
+
+
+def MeshcatHtmlPaths(html: str) -> set[str]:
+    """The scene-tree paths (``/drake/...``) a Meshcat static HTML page sets.
+
+    Meshcat embeds its commands as base64 msgpack ``data:`` URLs; this decodes them,
+    for checking what a replay page contains without a browser.
+    """
+    import base64
+    import re
+
+    paths: set[str] = set()
+    for chunk in re.findall(
+        r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html
+    ):
+        for m in re.findall(rb"/drake/[A-Za-z0-9_/.\-]+", base64.b64decode(chunk)):
+            paths.add(m.decode())
+    return paths

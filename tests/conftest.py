@@ -1,0 +1,27 @@
+"""Shared fixtures. Everything here builds real Drake systems; nothing is mocked."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+# Keep each test on one thread: the CI machine has 2 cores.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from lfd_drake import DIAGRAMS_DIR  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def box1_scenario():
+    from lfd_drake.scenario import LoadScenario
+
+    return LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+
+
+@pytest.fixture(scope="session")
+def box1_runner(box1_scenario):
+    """One built physics-only diagram (no camera) reused across tests."""
+    from lfd_drake.episode import EpisodeRunner
+
+    return EpisodeRunner(box1_scenario, include_cameras=False)

@@ -1,0 +1,321 @@
+"""The station: models, scenario files, control, contact physics, camera, replay."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.multibody.parsing import (
+    LoadModelDirectives,
+    Parser,
+    ProcessModelDirectives,
+)
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+
+from lfd_drake import DIAGRAMS_DIR, MODELS_DIR
+from lfd_drake.episode import EpisodeRunner
+from lfd_drake.panda import HOME_Q, PANDA_URDF, ensure_panda_model
+from lfd_drake.replay import MeshcatHtmlPaths, ReplayInMeshcat, TrajectoryLog
+from lfd_drake.scenario import LoadScenario, ScenarioError
+from lfd_drake.scripted import OBJECT_GEOMETRY
+from lfd_drake.station import (
+    ConfigurePackageMap,
+    GetPlant,
+    MakeControllerPlant,
+    MakeStation,
+    RandomizeObjects,
+    ResetRobot,
+)
+
+SCENARIOS = sorted(DIAGRAMS_DIR.glob("*.scenario.yaml"))
+DMD_FILES = sorted(
+    p for p in MODELS_DIR.glob("*.dmd.yaml") if "drake_models" not in p.name
+)
+
+
+def _parser():
+    plant = MultibodyPlant(0.002)
+    parser = Parser(plant)
+    ConfigurePackageMap(parser)
+    return plant, parser
+
+
+@pytest.mark.parametrize("sdf", sorted(MODELS_DIR.glob("*.sdf")), ids=lambda p: p.name)
+def test_every_model_file_parses(sdf):
+    plant, parser = _parser()
+    instances = parser.AddModels(str(sdf))
+    plant.Finalize()
+    assert len(instances) == 1
+    assert plant.num_bodies() >= 2
+
+
+def test_offline_panda_is_actuated_and_filtered(tmp_path):
+    pkg = ensure_panda_model(tmp_path / "cache")
+    assert (pkg / PANDA_URDF).exists() and (pkg / "package.xml").exists()
+    assert not list(pkg.glob("meshes/*.stl")) and list(pkg.glob("meshes/*.obj"))
+    # A second call reuses the cache.
+    assert ensure_panda_model(tmp_path / "cache") == pkg
+    plant, parser = _parser()
+    parser.AddModels(str(pkg / PANDA_URDF))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0"))
+    plant.Finalize()
+    assert plant.num_actuators() == 9 and plant.num_positions() == 9
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.r_[HOME_Q, 0.0, 0.0])
+    # NOTES.md: panda_link8 at about [0.307, 0, 0.590] at home.
+    p = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName("panda_link8"))
+    np.testing.assert_allclose(p.translation(), [0.307, 0.0, 0.590], atol=2e-3)
+
+
+def test_home_pose_has_no_self_collision(box1_scenario):
+    station = MakeStation(box1_scenario, include_cameras=False)
+    context = station.CreateDefaultContext()
+    RandomizeObjects(station, context, box1_scenario, np.random.default_rng(0))
+    ResetRobot(station, context, box1_scenario)
+    query = station.GetOutputPort("query_object").Eval(context)
+    pairs = query.ComputePointPairPenetration()
+    plant = GetPlant(station)
+    inspector = query.inspector()
+    panda = plant.GetModelInstanceByName("panda")
+
+    def instance(geometry_id):
+        return plant.GetBodyFromFrameId(
+            inspector.GetFrameId(geometry_id)
+        ).model_instance()
+
+    robot_pairs = [
+        p for p in pairs if instance(p.id_A) == panda and instance(p.id_B) == panda
+    ]
+    assert robot_pairs == []
+
+
+@pytest.mark.parametrize("dmd", DMD_FILES, ids=lambda p: p.name)
+def test_every_directive_fragment_parses(dmd):
+    plant, parser = _parser()
+    directives = LoadModelDirectives(str(dmd))
+    added = ProcessModelDirectives(directives, plant, parser)
+    plant.Finalize()
+    assert len(added) >= 1
+
+
+def test_objects_geometry_table_matches_the_models(box1_scenario):
+    plant, parser = _parser()
+    for name in OBJECT_GEOMETRY:
+        parser.AddModels(str(MODELS_DIR / f"{name}.sdf"))
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    for name, geom in OBJECT_GEOMETRY.items():
+        instance = plant.GetModelInstanceByName(name)
+        X_OL = plant.GetBodyByName("lid", instance).EvalPoseInWorld(context)
+        np.testing.assert_allclose(
+            [X_OL.translation()[0], X_OL.translation()[2]],
+            [geom.hinge_x, geom.hinge_z],
+            atol=1e-6,
+        )
+        hinge = plant.GetJointByName("lid_hinge", instance)
+        assert hinge.position_lower_limits()[0] == 0.0
+        assert hinge.position_upper_limits()[0] == pytest.approx(geom.max_angle)
+        assert hinge.default_damping() > 0
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.name)
+def test_every_scenario_builds_and_simulates_one_second(path):
+    scenario = LoadScenario(filename=path)
+    station = MakeStation(scenario)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    RandomizeObjects(station, context, scenario, np.random.default_rng(1))
+    X_WE = ResetRobot(station, context, scenario)
+    station.GetInputPort("panda.X_WE_desired").FixValue(context, X_WE)
+    station.GetInputPort("panda.gripper_width_desired").FixValue(context, [0.0])
+    station.GetInputPort("panda.use_robot_state").FixValue(context, False)
+    simulator.AdvanceTo(1.0)
+    assert context.get_time() == pytest.approx(1.0)
+    for obj in scenario.objects:
+        assert np.isfinite(
+            station.GetOutputPort(f"{obj.name}.lid_angle").Eval(context)[0]
+        )
+
+
+def test_panda_holds_its_home_pose(box1_scenario):
+    station = MakeStation(box1_scenario, include_cameras=False)
+    simulator = Simulator(station)
+    context = simulator.get_mutable_context()
+    RandomizeObjects(station, context, box1_scenario, np.random.default_rng(0))
+    X_WE = ResetRobot(station, context, box1_scenario)
+    station.GetInputPort("panda.X_WE_desired").FixValue(context, X_WE)
+    station.GetInputPort("panda.gripper_width_desired").FixValue(context, [0.0])
+    station.GetInputPort("panda.use_robot_state").FixValue(context, False)
+    simulator.AdvanceTo(2.0)
+    q = station.GetOutputPort("panda.state").Eval(context)[:7]
+    assert np.max(np.abs(q - HOME_Q)) < 1e-3
+    X_now = station.GetOutputPort("panda.X_WE").Eval(context)
+    assert np.linalg.norm(X_now.translation() - X_WE.translation()) < 1e-3
+
+
+def test_controller_actuation_order_matches_the_joints(box1_scenario):
+    plant = GetPlant(MakeStation(box1_scenario, include_cameras=False))
+    panda = plant.GetModelInstanceByName("panda")
+    B = plant.MakeActuationMatrix()
+    controller_plant = MakeControllerPlant(box1_scenario)
+    for i, index in enumerate(plant.GetJointActuatorIndices(panda)):
+        joint = plant.get_joint_actuator(index).joint()
+        assert (
+            joint.name()
+            == controller_plant.get_joint_actuator(
+                controller_plant.GetJointActuatorIndices()[i]
+            )
+            .joint()
+            .name()
+        )
+        assert B[joint.velocity_start(), int(index)] == 1.0
+
+
+@pytest.mark.parametrize("object_name", ["box1", "box2"])
+def test_scripted_path_opens_the_closed_lid(object_name):
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
+    result = runner.RunScripted(object_name, "open", rng=np.random.default_rng(3))
+    assert result.openings[object_name][0] < 0.01  # it started closed
+    assert result.final_opening[object_name] > 1.2
+    assert result.object_displacement[object_name] < 0.01
+
+
+@pytest.mark.parametrize("object_name", ["box1", "box2"])
+def test_scripted_path_closes_the_open_lid(object_name):
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
+    result = runner.RunScripted(object_name, "close", rng=np.random.default_rng(4))
+    assert result.openings[object_name][0] > 1.9  # it started open
+    assert result.final_opening[object_name] < 0.1
+    assert result.object_displacement[object_name] < 0.01
+
+
+def test_without_the_robot_the_lid_stays_put(box1_runner):
+    # The same path far above the box touches nothing: the lid stays closed.
+    from pydrake.math import RigidTransform
+
+    from lfd_drake.scripted import open_lid_keyposes, to_world
+
+    X_WO = box1_runner.Reset(np.random.default_rng(0), {"box1": 0.0})
+    times, poses_O, _ = open_lid_keyposes(OBJECT_GEOMETRY["box1"])
+    lifted = [RigidTransform([0, 0, 0.25]) @ X for X in to_world(X_WO["box1"], poses_O)]
+    result = box1_runner.Run(times, lifted, X_WO=X_WO)
+    assert abs(result.final_opening["box1"]) < 0.01
+
+
+def test_camera_sees_the_box(box1_scenario):
+    from lfd_drake.render import CaptureCameraImages
+
+    images = CaptureCameraImages(box1_scenario, seed=2)
+    assert images["rgb"].shape == (480, 640, 3)
+    plant = GetPlant(images["station"])
+    ids = [int(b) for b in plant.GetBodyIndices(plant.GetModelInstanceByName("box1"))]
+    on_box = np.isin(images["label"], ids)
+    assert np.count_nonzero(on_box & np.isfinite(images["depth"])) > 2000
+    # The box is 0.8-2 m from the camera, inside the Kinect range.
+    z = images["depth_clean"][on_box]
+    assert 0.8 < np.median(z) < 2.0
+
+
+def test_depth_noise_is_seeded_and_kinect_like(box1_scenario):
+    from lfd_drake.station import DepthNoise
+
+    noise = box1_scenario.depth_noise
+    system = DepthNoise(noise, 64, 48, seed=5)
+    context = system.CreateDefaultContext()
+    from pydrake.systems.sensors import ImageDepth32F
+
+    image = ImageDepth32F(64, 48)
+    image.mutable_data[:, :, 0] = 1.5
+    image.mutable_data[0, :4, 0] = np.inf
+    system.get_input_port().FixValue(context, image)
+    a = np.array(system.get_output_port().Eval(context).data[:, :, 0])
+    again = DepthNoise(noise, 64, 48, seed=5)
+    context2 = again.CreateDefaultContext()
+    again.get_input_port().FixValue(context2, image)
+    b = np.array(again.get_output_port().Eval(context2).data[:, :, 0])
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_array_equal(a[np.isfinite(a)], b[np.isfinite(b)])
+    valid = np.isfinite(a)
+    sigma = noise.sigma_base + noise.sigma_quadratic * (1.5 - 0.4) ** 2
+    assert np.std(a[valid] - 1.5) == pytest.approx(sigma, rel=0.2)
+    assert np.all(np.isinf(a[0, :4]))
+    assert 0 < np.isnan(a).mean() < 0.05
+
+
+def test_recorded_run_exports_an_html_replay(box1_runner, tmp_path):
+    from pydrake.geometry import StartMeshcat
+
+    result = box1_runner.RunScripted(
+        "box1", "open", rng=np.random.default_rng(0), duration=2.0
+    )
+    path = result.trajectory.save(tmp_path / "run.npz")
+    with pytest.raises(FileExistsError):
+        result.trajectory.save(path)
+    log = TrajectoryLog.load(path)
+    assert log.times[-1] == pytest.approx(2.0, abs=0.05)
+    assert log.metadata["skill"] == "open"
+    html = ReplayInMeshcat(log, StartMeshcat(), html_out=tmp_path / "run.html")
+    paths = MeshcatHtmlPaths(Path(html).read_text())
+    assert "/drake/visualizer/panda/panda_link0" in paths
+    assert "/drake/visualizer/panda/panda_hand" in paths
+    assert "/drake/visualizer/box1/lid" in paths
+    assert any(p.startswith("/drake/visualizer/box1/base/") for p in paths)
+
+
+def test_truncated_trajectory_file_is_reported_by_name(tmp_path):
+    bad = tmp_path / "broken.npz"
+    bad.write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(ValueError, match="broken.npz"):
+        TrajectoryLog.load(bad)
+
+
+def test_scenario_errors_name_the_file_and_field(tmp_path):
+    bad = tmp_path / "bad.scenario.yaml"
+    bad.write_text((DIAGRAMS_DIR / "box1.scenario.yaml").read_text() + "\nbogus: 1\n")
+    with pytest.raises(ScenarioError, match=r"bad\.scenario\.yaml.*bogus"):
+        LoadScenario(filename=bad)
+    with pytest.raises(ScenarioError, match=r"objects\[0\]\.yaw_range_deg"):
+        LoadScenario(
+            filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+            data="objects: [{name: box1, yaw_range_deg: [10, 0]}]",
+        )
+    with pytest.raises(ScenarioError, match="depth_noise.dropout"):
+        LoadScenario(data="depth_noise: {dropout: 1.5}")
+    with pytest.raises(ScenarioError, match="not found"):
+        LoadScenario(filename=tmp_path / "missing.yaml")
+
+
+def test_scenario_layers_file_then_data():
+    scenario = LoadScenario(
+        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        data="random_seed: 42\ncameras: {camera: {rgb: false}}",
+    )
+    assert scenario.random_seed == 42
+    assert scenario.cameras["camera"].rgb is False
+    assert scenario.cameras["camera"].depth is True  # kept from the file
+    assert scenario.objects[0].name == "box1"
+
+
+@pytest.mark.network
+def test_drake_models_panda_variant_when_downloadable():
+    scenario = LoadScenario(
+        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        data=(
+            "directives:\n"
+            "- add_directives: {file: package://lfd_drake/panda_drake_models.dmd.yaml}\n"
+            "- add_directives: {file: package://lfd_drake/table.dmd.yaml}\n"
+            "- add_directives: {file: package://lfd_drake/box1.dmd.yaml}\n"
+        ),
+    )
+    try:
+        MakeControllerPlant(scenario)
+    except RuntimeError as e:
+        if "download" in str(e).lower():
+            pytest.skip(f"drake_models is not downloadable here: {e}")
+        raise
+    station = MakeStation(scenario, include_cameras=False)
+    assert station.HasInputPort("panda.X_WE_desired")
