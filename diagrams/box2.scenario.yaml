@@ -2,7 +2,7 @@
 # Load with lfd_drake.scenario.LoadScenario(filename=...); see README.
 random_seed: 0
 plant_config:
-  time_step: 0.002
+  time_step: 0.004
   contact_model: point
   discrete_contact_approximation: sap
 directives:

@@ -100,7 +100,7 @@ class DepthNoiseConfig:
 
 def _default_plant_config() -> MultibodyPlantConfig:
     return MultibodyPlantConfig(
-        time_step=0.002,
+        time_step=0.004,
         contact_model="point",
         discrete_contact_approximation="sap",
     )
