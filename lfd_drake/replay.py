@@ -205,6 +205,11 @@ def ReplayInMeshcat(
     plant_context = plant.GetMyMutableContextFromRoot(context)
     vis_context = visualizer.GetMyContextFromRoot(context)
     meshcat.Delete()
+    # A view of the workspace from the front-right, above the table.
+    meshcat.SetCameraPose(
+        camera_in_world=np.array([1.25, -1.15, 0.85]),
+        target_in_world=np.array([0.45, 0.0, 0.15]),
+    )
     visualizer.StartRecording(set_transforms_while_recording=False)
     for t, q in zip(log.times, log.positions, strict=True):
         context.SetTime(float(t))
