@@ -32,10 +32,10 @@ cameras:
     z_near: 0.1
     z_far: 5.0
     # Beside the table (-y), perpendicular to the robot's +x, looking down at
-    # the objects from about 1.2 m.
+    # the objects from about 1.3 m, 53 deg below horizontal.
     X_PB:
-      translation: [0.5, -0.95, 0.80]
-      rotation: !Rpy { deg: [-127.158, 0.0, 0.0] }
+      translation: [0.5, -0.80, 1.15]
+      rotation: !Rpy { deg: [-143.216, 0.0, 0.0] }
     renderer_name: vtk
     renderer_class: RenderEngineVtk
     background: { rgba: [0.85, 0.88, 0.92, 1.0] }

@@ -17,7 +17,7 @@ objects:
   yaw_range_deg: [82.0, 98.0]
 - name: box2
   initial_opening: 1.0
-  x_range: [0.76, 0.80]
+  x_range: [0.84, 0.88]
   y_range: [-0.02, 0.02]
   yaw_range_deg: [80.0, 100.0]
 cameras:
@@ -27,8 +27,8 @@ cameras:
     z_near: 0.1
     z_far: 5.0
     X_PB:
-      translation: [0.5, -0.95, 0.80]
-      rotation: !Rpy { deg: [-127.158, 0.0, 0.0] }
+      translation: [0.5, -0.80, 1.15]
+      rotation: !Rpy { deg: [-143.216, 0.0, 0.0] }
     renderer_name: vtk
     renderer_class: RenderEngineVtk
     fps: 10.0

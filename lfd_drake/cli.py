@@ -68,6 +68,27 @@ def _add_bench(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _add_pretrain(sub) -> None:
+    p = sub.add_parser(
+        "pretrain-pcae", help="pretrain the point cloud autoencoder (skill-agnostic)"
+    )
+    p.add_argument("--out", default="out/pcae")
+    p.add_argument("--per-object", type=int, default=600, help="rendered clouds each")
+    p.add_argument("--synthetic", type=int, default=800, help="primitive shapes")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--batch-size", type=int, default=50)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+
+    def run(args):
+        from lfd_drake.pretrain import pretrain_main
+
+        return pretrain_main(args)
+
+    p.set_defaults(func=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lfd-drake",
@@ -77,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_render(sub)
     _add_replay(sub)
     _add_bench(sub)
+    _add_pretrain(sub)
+    from lfd_drake.dataset import add_dataset_parser
+
+    add_dataset_parser(sub)
     return parser
 
 

@@ -168,22 +168,24 @@ class DepthNoise(LeafSystem):
             },
         )
 
-    def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
-        clean = self._depth_input.Eval(context).data[:, :, 0]
+    def apply(self, clean: np.ndarray) -> np.ndarray:
+        """The noisy version of a clean (H, W) depth image [m], as float32."""
         c = self._config
-        key = zlib.crc32(np.ascontiguousarray(clean).tobytes())
+        key = zlib.crc32(np.ascontiguousarray(clean, dtype=np.float32).tobytes())
         rng = np.random.default_rng([self._seed, key])
-        z = clean.astype(np.float64)
+        z = np.asarray(clean, dtype=np.float64)
         finite = np.isfinite(z)
-        sigma = c.sigma_base + c.sigma_quadratic * np.square(
-            np.where(finite, z, 0) - 0.4
-        )
-        noisy = z + rng.standard_normal(z.shape) * sigma
-        noisy[~finite] = z[~finite]
+        z0 = np.where(finite, z, 0.0)
+        sigma = c.sigma_base + c.sigma_quadratic * np.square(z0 - 0.4)
+        noisy = np.where(finite, z0 + rng.standard_normal(z.shape) * sigma, z)
         noisy[rng.random(z.shape) < c.dropout] = np.nan
         noisy[finite & (z < c.min_range)] = np.nan
         noisy[finite & (z > c.max_range)] = np.inf
-        output.get_mutable_value().mutable_data[:, :, 0] = noisy.astype(np.float32)
+        return noisy.astype(np.float32)
+
+    def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
+        clean = self._depth_input.Eval(context).data[:, :, 0]
+        output.get_mutable_value().mutable_data[:, :, 0] = self.apply(clean)
 
 
 class FramePose(LeafSystem):

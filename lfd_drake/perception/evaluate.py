@@ -1,0 +1,162 @@
+"""Perception against ground truth, for tests and ``lfd-drake bench perception``.
+
+Ground truth (label image, object poses, lid angles) is read here only to score
+the perception chain; the chain itself never sees it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from lfd_drake.perception.geometry import segmentation_iou
+
+
+class PerceptionProbe:
+    """Renders views of one object with the station camera and scores perception.
+
+    Each :meth:`View` draws the object pose from the scenario's distribution, the
+    lid angle uniformly, and the arm either at home or near the box (a pose of the
+    scripted paths, by IK), then renders noisy depth + labels.
+    """
+
+    def __init__(self, scenario, object_name: str, pcae=None) -> None:
+        from lfd_drake.perception.systems import (
+            ObjectPoseEstimator,
+            ObjectSegmenter,
+            PointCloudEncoder,
+            PoseConfigFor,
+            RobotLabels,
+            SegmentationConfigFor,
+        )
+        from lfd_drake.station import GetPlant, MakeControllerPlant, MakeStation
+
+        self.scenario = scenario
+        self.object_name = object_name
+        self.station = MakeStation(scenario)
+        self.context = self.station.CreateDefaultContext()
+        self.plant = GetPlant(self.station)
+        self.plant_context = self.station.GetMutableSubsystemContext(
+            self.plant, self.context
+        )
+        self.sensor = self.station.GetSubsystemByName("camera")
+        self.sensor_context = self.station.GetMutableSubsystemContext(
+            self.sensor, self.context
+        )
+        names = {s.get_name() for s in self.station.GetSystems()}
+        self.noise = (
+            self.station.GetSubsystemByName("camera.depth_noise")
+            if "camera.depth_noise" in names
+            else None
+        )
+        self.robot_labels = RobotLabels(self.station)
+        self.segmenter = ObjectSegmenter(
+            scenario.cameras["camera"],
+            self.robot_labels,
+            SegmentationConfigFor(scenario, object_name),
+        )
+        self.estimator = ObjectPoseEstimator(PoseConfigFor(scenario, object_name))
+        self.encoder = PointCloudEncoder(pcae) if pcae is not None else None
+        self.controller_plant = MakeControllerPlant(scenario)
+        instance = self.plant.GetModelInstanceByName(object_name)
+        self.object_ids = [int(b) for b in self.plant.GetBodyIndices(instance)]
+        self.obj = next(o for o in scenario.objects if o.name == object_name)
+        self._base = self.plant.GetBodyByName(self.obj.base_body, instance)
+        self._hinge = self.plant.GetJointByName(self.obj.outcome_joint, instance)
+
+    def View(
+        self,
+        rng: np.random.Generator,
+        lid_angle: float | None = None,
+        arm_near_box: bool = False,
+        X_WO: RigidTransform | None = None,
+    ) -> dict:
+        """Renders one view; returns images, ground truth and perception outputs."""
+        from lfd_drake.scripted import (
+            OBJECT_GEOMETRY,
+            close_lid_keyposes,
+            open_lid_keyposes,
+            to_world,
+        )
+        from lfd_drake.station import ResetRobot, SolveInverseKinematics
+
+        o = self.obj
+        if X_WO is None:
+            yaw = np.radians(rng.uniform(*o.yaw_range_deg))
+            X_WO = RigidTransform(
+                RollPitchYaw(0, 0, yaw),
+                [rng.uniform(*o.x_range), rng.uniform(*o.y_range), 0.0],
+            )
+        self.plant.SetFreeBodyPose(self.plant_context, self._base, X_WO)
+        geom = OBJECT_GEOMETRY[self.object_name]
+        angle = rng.uniform(0, geom.max_angle) if lid_angle is None else lid_angle
+        q = self.plant.GetPositions(self.plant_context).copy()
+        q[self._hinge.position_start()] = angle
+        self.plant.SetPositions(self.plant_context, q)
+        q_arm = None
+        if arm_near_box:
+            fn = open_lid_keyposes if angle < 1.0 else close_lid_keyposes
+            _, poses, names = fn(geom)
+            pick = [i for i, n in enumerate(names) if n in ("approach", "start")]
+            X_WE = to_world(X_WO, [poses[int(rng.choice(pick))]])[0]
+            q_arm = SolveInverseKinematics(
+                self.scenario, X_WE, controller_plant=self.controller_plant
+            )
+        ResetRobot(self.station, self.context, self.scenario, q_arm)
+        clean = self.sensor.depth_image_32F_output_port().Eval(self.sensor_context)
+        clean = np.array(clean.data[:, :, 0])
+        depth = self.noise.apply(clean) if self.noise is not None else clean
+        labels = np.array(
+            self.sensor.label_image_output_port()
+            .Eval(self.sensor_context)
+            .data[:, :, 0]
+        )
+        X_WC = self.sensor.body_pose_in_world_output_port().Eval(self.sensor_context)
+        return self.Perceive(depth, labels, X_WC) | {
+            "depth": depth,
+            "label": labels,
+            "X_WC": X_WC,
+            "true_X_WO": X_WO,
+            "true_lid_angle": angle,
+            "arm_near_box": arm_near_box,
+        }
+
+    def Perceive(self, depth, labels, X_WC) -> dict:
+        t = time.perf_counter()
+        seg = self.segmenter.segment(depth, labels, X_WC)
+        X_WO, ok = self.estimator.estimate(seg["points"])
+        features = None
+        if self.encoder is not None and ok:
+            features = self.encoder.encode(seg["points"], X_WO)
+        seconds = time.perf_counter() - t
+        return {
+            "points": seg["points"],
+            "mask": seg["mask"],
+            "X_WO": X_WO,
+            "pose_valid": ok,
+            "features": features,
+            "seconds": seconds,
+        }
+
+    def Score(self, view: dict) -> dict:
+        """IoU against the label image, position [cm] and yaw [deg] errors, and the
+        fraction of robot points that the self-filter removed."""
+        s = self.segmenter._stride
+        labels = view["label"][::s, ::s]
+        valid = np.isfinite(view["depth"][::s, ::s])
+        true = np.isin(labels, self.object_ids) & valid
+        robot = np.isin(labels, self.robot_labels) & valid
+        robot_kept = np.count_nonzero(view["mask"] & robot)
+        X, Xt = view["X_WO"], view["true_X_WO"]
+        dyaw = RollPitchYaw(Xt.rotation().inverse() @ X.rotation()).yaw_angle()
+        return {
+            "iou": segmentation_iou(view["mask"], true),
+            "pos_err_cm": 100
+            * float(np.linalg.norm((X.translation() - Xt.translation())[:2])),
+            "yaw_err_deg": abs(float(np.degrees(dyaw))),
+            "robot_pixels": int(np.count_nonzero(robot)),
+            "robot_removed_fraction": 1.0
+            - robot_kept / max(1, np.count_nonzero(robot)),
+        }

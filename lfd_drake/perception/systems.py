@@ -1,0 +1,638 @@
+"""Perception as Drake systems: RGBD -> object cloud -> pose -> action, features.
+
+The chain behind the station's camera (wired by :func:`AddPerceptionChain`)::
+
+    camera.depth_image, camera.label_image, camera.X_WC
+        -> ObjectSegmenter -> object_cloud, has_observation
+    object_cloud -> ObjectPoseEstimator -> X_WO, pose_valid
+    panda.X_WE, X_WO -> ActionFrame -> action (X_OE as 7 numbers)
+    object_cloud, X_WO -> PointCloudEncoder -> features (128-D)
+
+**The "no observation" contract.** When the object is not seen (occluded, out of
+frame, empty crop, fewer than ``min_object_points`` points) every stage outputs
+``has_observation = 0`` (``pose_valid = 0``) and zeros for its numbers; it never
+raises. Downstream, frames with ``has_observation = 0`` are dropped before learning
+(the dataset loader removes them), and the online goal-model filter does a
+transition-only prediction step for them (it adds nothing to the log-likelihood).
+
+The robot's own points are removed using the label image, restricted to the
+robot's bodies (a robot knows its own shape: rendering its known geometry with
+its labels is the self-filter). The object is then segmented geometrically
+(:func:`lfd_drake.perception.geometry.segment_object`): the other labels are used
+only by tests and benchmarks, never here.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.perception import BaseField, Fields, PointCloud
+from pydrake.systems.framework import (
+    Context,
+    DiagramBuilder,
+    LeafSystem,
+    ValueProducer,
+)
+from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
+
+from lfd_drake import PACKAGE_DIR
+from lfd_drake.perception.geometry import (
+    _inside_xy_hull,
+    euclidean_cluster_labels,
+    footprint_height,
+    min_area_rectangle,
+    object_pose_from_points,
+    pose_to_action,
+    resample_points,
+    to_object_frame,
+    yaw_to_X_WO,
+)
+
+#: The PCAE encoder shipped with the package (see ``lfd-drake pretrain-pcae``).
+DEFAULT_PCAE_WEIGHTS = PACKAGE_DIR / "weights" / "pcae_encoder.npz"
+#: Sign reference for action quaternions: the hand pointing down in O.
+HAND_DOWN_Q = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+@dc.dataclass
+class SegmentationConfig:
+    """Geometric segmentation parameters (world frame, metres)."""
+
+    table_height: float = 0.0
+    table_tolerance: float = 0.01
+    workspace_lower: tuple = (0.15, -0.45, -0.05)
+    workspace_upper: tuple = (1.05, 0.45, 0.70)
+    cluster_radius: float = 0.02
+    min_cluster_points: int = 30
+    #: Fewer object points than this is "no observation".
+    min_object_points: int = 150
+    #: Where the object is expected on the table, and how far from it to look.
+    prior_xy: tuple = (0.5, 0.0)
+    search_radius: float = 0.2
+    #: Pieces split off by the arm's occlusion join within this of the centre.
+    max_object_extent: float = 0.25
+    #: Use every ``pixel_stride``-th row and column of the depth image.
+    pixel_stride: int = 1
+
+
+@dc.dataclass
+class PoseConfig:
+    """Object pose from the segmented cloud (see ``object_pose_from_points``)."""
+
+    table_height: float = 0.0
+    #: Nominal world yaw of O [deg] for the sign of its x axis (lip -> hinge).
+    yaw_prior_deg: float = 90.0
+    #: The body's footprint along O's x (depth) and y (width) [m]. With both, the
+    #: pose is fitted to the known footprint (robust to the arm's occlusion);
+    #: without, the minimum-area rectangle of what is seen is taken as it is.
+    body_depth: float | None = None
+    body_width: float | None = None
+    quantile: float = 0.005
+    #: Where the robot base is (the side of the object it occludes) [m].
+    base_xy: tuple = (0.0, 0.0)
+    #: A visible extent this much short of the known size counts as occluded.
+    occlusion_tolerance: float = 0.01
+    #: Quantile taken as a footprint edge, and how far the closed lid reaches
+    #: behind the hinge-side wall [m].
+    edge_quantile: float = 0.99
+    back_overhang: float = 0.005
+
+
+def _camera_rays(config: CameraConfig, stride: int) -> np.ndarray:
+    """Unit-depth rays (H', W', 3) in the camera frame C for the sampled pixels."""
+    color, depth = config.MakeCameras()
+    info = depth.core().intrinsics()
+    v, u = np.mgrid[0 : info.height() : stride, 0 : info.width() : stride]
+    x = (u - info.center_x()) / info.focal_x()
+    y = (v - info.center_y()) / info.focal_y()
+    return np.stack([x, y, np.ones_like(x)], axis=-1)
+
+
+def _point_cloud(points: np.ndarray) -> PointCloud:
+    cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
+    if len(points):
+        cloud.mutable_xyzs()[:] = points.T
+    return cloud
+
+
+class ObjectSegmenter(LeafSystem):
+    """Depth (+ robot labels) -> the object's point cloud in the world frame.
+
+    .. pydrake_system::
+
+        name: ObjectSegmenter
+        input_ports:
+        - depth_image
+        - label_image
+        - X_WC
+        output_ports:
+        - object_cloud
+        - has_observation
+        - object_mask
+
+    ``object_mask`` (an ``(H', W')`` bool array over the sampled pixels) is for
+    evaluation and display. Non-finite depths (dropout, too near/far) are ignored.
+    """
+
+    def __init__(
+        self,
+        camera_config: CameraConfig,
+        robot_labels: list[int],
+        config: SegmentationConfig | None = None,
+    ) -> None:
+        super().__init__()
+        self._config = config or SegmentationConfig()
+        stride = int(self._config.pixel_stride)
+        self._stride = stride
+        self._rays = _camera_rays(camera_config, stride).reshape(-1, 3)
+        self._rays = self._rays.astype(np.float32)
+        self._shape = (
+            len(range(0, camera_config.height, stride)),
+            len(range(0, camera_config.width, stride)),
+        )
+        self._robot_labels = np.array(sorted(set(int(x) for x in robot_labels)))
+        # Lookup table over all 16-bit label values: robot or not.
+        self._robot_lut = np.zeros(1 << 16, dtype=bool)
+        self._robot_lut[self._robot_labels.astype(np.uint16)] = True
+        w, h = camera_config.width, camera_config.height
+        self._depth_input = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F(w, h))
+        )
+        self._label_input = self.DeclareAbstractInputPort(
+            "label_image", AbstractValue.Make(ImageLabel16I(w, h))
+        )
+        self._pose_input = self.DeclareAbstractInputPort(
+            "X_WC", AbstractValue.Make(RigidTransform())
+        )
+        empty = {"points": np.zeros((0, 3)), "mask": np.zeros(self._shape, bool)}
+        self._segmentation = self.DeclareCacheEntry(
+            description="segmentation",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(empty).Clone,
+                calc=self._CalcSegmentation,
+            ),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "object_cloud",
+            lambda: AbstractValue.Make(PointCloud(0, Fields(BaseField.kXYZs))),
+            self._CalcCloud,
+            prerequisites_of_calc={self._segmentation.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "has_observation",
+            1,
+            self._CalcHasObservation,
+            prerequisites_of_calc={self._segmentation.ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "object_mask",
+            lambda: AbstractValue.Make(np.zeros(self._shape, bool)),
+            self._CalcMask,
+            prerequisites_of_calc={self._segmentation.ticket()},
+        )
+
+    def segment(
+        self, depth: np.ndarray, labels: np.ndarray, X_WC: RigidTransform
+    ) -> dict:
+        """The computation behind the ports, on plain arrays (H, W)."""
+        s = self._stride
+        c = self._config
+        z = np.asarray(depth, dtype=np.float32)[::s, ::s].reshape(-1)
+        lab = np.asarray(labels)[::s, ::s].reshape(-1)
+        valid = np.isfinite(z) & (z > 0)
+        if len(self._robot_labels):
+            valid &= ~self._robot_lut[lab.astype(np.uint16)]
+        idx = np.flatnonzero(valid)
+        X = X_WC.GetAsMatrix4().astype(np.float32)
+        rays = self._rays[idx]
+        # Height first (one dot product a point): most pixels are table.
+        z_W = (rays @ X[2, :3]) * z[idx] + X[2, 3]
+        above = z_W > c.table_height + c.table_tolerance
+        idx = idx[above]
+        p_W = ((self._rays[idx] * z[idx, None]) @ X[:3, :3].T + X[:3, 3]).astype(
+            np.float64
+        )
+        mask = np.zeros(z.shape, bool)
+        points = np.zeros((0, 3))
+        robot = np.zeros(z.shape, bool)
+        if len(self._robot_labels):
+            robot = self._robot_lut[lab.astype(np.uint16)] & np.isfinite(z)
+        if len(p_W) >= c.min_object_points:
+            chosen = self._cluster(p_W, idx, robot)
+            if chosen is not None:
+                mask[idx[chosen]] = True
+                points = p_W[chosen]
+        if len(points) < c.min_object_points:
+            points = np.zeros((0, 3))
+            mask[:] = False
+        return {"points": points, "mask": mask.reshape(self._shape)}
+
+    def _cluster(self, p_W: np.ndarray, idx: np.ndarray, robot: np.ndarray):
+        """Indices into ``p_W`` of the object: workspace crop, table removal,
+        Euclidean clusters, the cluster at the prior position, plus the pieces the
+        arm's occlusion split off it.
+
+        A piece joins the object when its ``xy`` centroid lies under the object's
+        outline (an overhanging lid hides the wall top below it), or when it
+        touches, in the image, the object or robot pixels connected to the
+        object, and lies within ``max_object_extent`` of the object's centre: the
+        gap between the two is then the robot in front of the object.
+        """
+        from scipy import ndimage
+
+        c = self._config
+        lo, hi = np.asarray(c.workspace_lower), np.asarray(c.workspace_upper)
+        keep = np.all((lo <= p_W) & (p_W <= hi), axis=1)
+        keep &= p_W[:, 2] > c.table_height + c.table_tolerance
+        sel = np.flatnonzero(keep)
+        if len(sel) < c.min_object_points:
+            return None
+        labels = euclidean_cluster_labels(
+            p_W[sel], c.cluster_radius, c.min_cluster_points
+        )
+        k = int(labels.max()) + 1 if len(labels) else 0
+        if k == 0:
+            return None
+        members = [sel[labels == i] for i in range(k)]
+        centroids = np.array([p_W[m, :2].mean(axis=0) for m in members])
+        dist = np.linalg.norm(centroids - np.asarray(c.prior_xy), axis=1)
+        near = np.flatnonzero(dist <= c.search_radius)
+        if len(near) == 0:
+            return None
+        main = int(near[np.argmax([len(members[i]) for i in near])])
+        chosen = {main}
+        inside = _inside_xy_hull(p_W[members[main], :2], centroids)
+        chosen |= set(np.flatnonzero(inside).tolist())
+        if k > 1 and robot.any():
+            # Pixel image of cluster ids (-1: none) over the sampled pixels.
+            ids = np.full(robot.shape, -1)
+            for i, m in enumerate(members):
+                ids[idx[m]] = i
+            ids = ids.reshape(self._shape)
+            grown = ndimage.binary_dilation(np.isin(ids, sorted(chosen)), iterations=2)
+            arm, _ = ndimage.label(robot.reshape(self._shape))
+            touching = np.unique(arm[grown & (arm > 0)])
+            region = np.isin(ids, sorted(chosen)) | np.isin(arm, touching[touching > 0])
+            region = ndimage.binary_dilation(region, iterations=2)
+            centre = p_W[np.concatenate([members[i] for i in chosen]), :2].mean(axis=0)
+            for i in np.unique(ids[region & (ids >= 0)]):
+                if np.linalg.norm(centroids[i] - centre) <= c.max_object_extent:
+                    chosen.add(int(i))
+        return np.concatenate([members[i] for i in sorted(chosen)])
+
+    def _CalcSegmentation(self, context: Context, value: AbstractValue) -> None:
+        depth = self._depth_input.Eval(context).data[:, :, 0]
+        labels = self._label_input.Eval(context).data[:, :, 0]
+        X_WC = self._pose_input.Eval(context)
+        value.set_value(self.segment(depth, labels, X_WC))
+
+    def _CalcCloud(self, context: Context, output: AbstractValue) -> None:
+        seg = self._segmentation.Eval(context)
+        output.set_value(_point_cloud(seg["points"]))
+
+    def _CalcHasObservation(self, context: Context, output) -> None:
+        seg = self._segmentation.Eval(context)
+        output.SetAtIndex(0, 1.0 if len(seg["points"]) else 0.0)
+
+    def _CalcMask(self, context: Context, output: AbstractValue) -> None:
+        output.set_value(self._segmentation.Eval(context)["mask"])
+
+
+class ObjectPoseEstimator(LeafSystem):
+    """Object cloud -> planar pose ``X_WO`` (min-area rectangle of the hull).
+
+    .. pydrake_system::
+
+        name: ObjectPoseEstimator
+        input_ports:
+        - object_cloud
+        output_ports:
+        - X_WO
+        - pose_valid
+
+    An empty cloud gives ``pose_valid = 0`` and the identity pose.
+    """
+
+    def __init__(self, config: PoseConfig | None = None) -> None:
+        super().__init__()
+        self._config = config or PoseConfig()
+        self._cloud_input = self.DeclareAbstractInputPort(
+            "object_cloud", AbstractValue.Make(PointCloud(0, Fields(BaseField.kXYZs)))
+        )
+        self._estimate = self.DeclareCacheEntry(
+            description="pose",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make((RigidTransform(), False)).Clone,
+                calc=self._CalcEstimate,
+            ),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
+        self.DeclareAbstractOutputPort(
+            "X_WO",
+            lambda: AbstractValue.Make(RigidTransform()),
+            lambda context, out: out.set_value(self._estimate.Eval(context)[0]),
+            prerequisites_of_calc={self._estimate.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "pose_valid",
+            1,
+            lambda context, out: out.SetAtIndex(
+                0, 1.0 if self._estimate.Eval(context)[1] else 0.0
+            ),
+            prerequisites_of_calc={self._estimate.ticket()},
+        )
+
+    def estimate(self, points: np.ndarray) -> tuple[RigidTransform, bool]:
+        """``(X_WO, valid)`` from world points (N, 3)."""
+        if len(points) < 3:
+            return RigidTransform(), False
+        c = self._config
+        if c.body_depth is not None and c.body_width is not None:
+            return RigidTransform(self._fit_known_footprint(points)), True
+        pose = object_pose_from_points(
+            points,
+            c.table_height,
+            yaw_prior=np.radians(c.yaw_prior_deg),
+            body_depth=c.body_depth,
+            quantile=c.quantile,
+        )
+        return RigidTransform(pose.X_WO), True
+
+    def _fit_known_footprint(self, points: np.ndarray) -> np.ndarray:
+        """X_WO (4x4) from the seen footprint and the known body size.
+
+        1. Footprint: the body's points (below its top, so an open lid's overhang
+           is left out); its minimum-area rectangle gives the edge directions.
+        2. Axes: of the four edge directions, x_O is the one nearest the yaw prior
+           (the scenario's yaw range is well inside +-45 deg of it), so an
+           occluded footprint whose seen sides have swapped length cannot swap
+           the axes.
+        3. Origin: the hinge-side (+x) edge is always seen from above (the front
+           lip overhangs), so the centre is half the depth (plus the lid's
+           overhang behind the hinge) in front of it; across
+           (y), the centre of the seen extent, or, when the seen width is short
+           of the known width (the arm in front), half the width from the edge
+           away from the robot.
+        """
+        c = self._config
+        P = np.asarray(points, dtype=np.float64)
+        height = footprint_height(P, c.table_height)
+        F = P[P[:, 2] <= c.table_height + height + 1e-9][:, :2]
+        if len(F) < 3:
+            F = P[:, :2]
+        rect = min_area_rectangle(F, c.quantile)
+        prior = np.radians(c.yaw_prior_deg)
+        yaw = rect.yaw + np.round((prior - rect.yaw) / (np.pi / 2)) * (np.pi / 2)
+        R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        local = (F - rect.centre) @ R
+        # Robust extremes: depth noise makes the plain max an outlier.
+        x_hi = np.quantile(local[:, 0], c.edge_quantile)
+        y_lo, y_hi = np.quantile(local[:, 1], [1 - c.edge_quantile, c.edge_quantile])
+        cx = x_hi - c.back_overhang - c.body_depth / 2
+        if y_hi - y_lo >= c.body_width - c.occlusion_tolerance:
+            cy = 0.5 * (y_lo + y_hi)
+        else:
+            base = (np.asarray(c.base_xy, dtype=np.float64) - rect.centre) @ R
+            cy = y_lo + c.body_width / 2 if base[1] > 0 else y_hi - c.body_width / 2
+        centre = rect.centre + R @ np.array([cx, cy])
+        yaw = float(np.pi - np.mod(np.pi - yaw, 2 * np.pi))
+        return yaw_to_X_WO(centre[0], centre[1], yaw, c.table_height)
+
+    def _CalcEstimate(self, context: Context, value: AbstractValue) -> None:
+        points = self._cloud_input.Eval(context).xyzs().T
+        value.set_value(self.estimate(points))
+
+
+class ActionFrame(LeafSystem):
+    """End-effector pose in the object frame, ``X_OE``, as 7 numbers.
+
+    .. pydrake_system::
+
+        name: ActionFrame
+        input_ports:
+        - X_WE
+        - X_WO
+        - pose_valid
+        output_ports:
+        - action
+
+    ``action = [x, y, z, qw, qx, qy, qz]`` with the quaternion's sign chosen
+    continuous around the hand-down orientation; zeros when the pose is invalid.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._ee_input = self.DeclareAbstractInputPort(
+            "X_WE", AbstractValue.Make(RigidTransform())
+        )
+        self._object_input = self.DeclareAbstractInputPort(
+            "X_WO", AbstractValue.Make(RigidTransform())
+        )
+        self._valid_input = self.DeclareVectorInputPort("pose_valid", 1)
+        self.DeclareVectorOutputPort("action", 7, self._CalcAction)
+
+    def _CalcAction(self, context: Context, output) -> None:
+        if self._valid_input.Eval(context)[0] < 0.5:
+            output.SetFromVector(np.zeros(7))
+            return
+        X_OE = self._object_input.Eval(context).inverse() @ self._ee_input.Eval(context)
+        output.SetFromVector(pose_to_action(X_OE.GetAsMatrix4(), q_ref=HAND_DOWN_Q))
+
+
+class PointCloudEncoder(LeafSystem):
+    """Segmented cloud -> 128-D skill-agnostic PCAE features.
+
+    .. pydrake_system::
+
+        name: PointCloudEncoder
+        input_ports:
+        - object_cloud
+        - X_WO
+        - pose_valid
+        output_ports:
+        - features
+
+    The cloud is expressed in the (perceived) object frame, resampled to the
+    encoder's point count with a fixed seed, and encoded; zeros when there is no
+    observation.
+    """
+
+    def __init__(self, pcae, *, resample_seed: int = 0) -> None:
+        super().__init__()
+        self._pcae = pcae
+        self._seed = int(resample_seed)
+        dim = int(pcae.code_dim)
+        self._cloud_input = self.DeclareAbstractInputPort(
+            "object_cloud", AbstractValue.Make(PointCloud(0, Fields(BaseField.kXYZs)))
+        )
+        self._object_input = self.DeclareAbstractInputPort(
+            "X_WO", AbstractValue.Make(RigidTransform())
+        )
+        self._valid_input = self.DeclareVectorInputPort("pose_valid", 1)
+        self.DeclareVectorOutputPort("features", dim, self._CalcFeatures)
+
+    def encode(self, points_W: np.ndarray, X_WO: RigidTransform) -> np.ndarray:
+        """Features of world points (N, 3) seen in the object frame ``X_WO``."""
+        P_O = to_object_frame(points_W, X_WO.GetAsMatrix4())
+        cloud = resample_points(P_O, self._pcae.n_points, seed=self._seed)
+        return self._pcae.transform(cloud[None])[0]
+
+    def _CalcFeatures(self, context: Context, output) -> None:
+        points = self._cloud_input.Eval(context).xyzs().T
+        if self._valid_input.Eval(context)[0] < 0.5 or len(points) == 0:
+            output.SetFromVector(np.zeros(self._pcae.code_dim))
+            return
+        output.SetFromVector(self.encode(points, self._object_input.Eval(context)))
+
+
+def LoadPcae(path: str | Path | None = None):
+    """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake)."""
+    from lfd_drake.learning.pcae import PcaeFeatures
+
+    path = Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path}: no PCAE weights; train them with `lfd-drake pretrain-pcae`"
+        )
+    return PcaeFeatures.from_file(path, encoder_only=True)
+
+
+def RobotLabels(station, robot: str = "panda") -> list[int]:
+    """Render labels of the robot's geometry (for the self-filter)."""
+    from lfd_drake.station import GetPlant
+
+    plant = GetPlant(station)
+    scene_graph = station.GetSubsystemByName("scene_graph")
+    context = scene_graph.CreateDefaultContext()
+    inspector = scene_graph.get_query_output_port().Eval(context).inspector()
+    labels = []
+    instance = plant.GetModelInstanceByName(robot)
+    for body_index in plant.GetBodyIndices(instance):
+        frame_id = plant.GetBodyFrameIdIfExists(body_index)
+        if frame_id is None:
+            continue
+        for gid in inspector.GetGeometries(frame_id):
+            props = inspector.GetPerceptionProperties(gid)
+            if props is not None and props.HasProperty("label", "id"):
+                labels.append(int(props.GetProperty("label", "id")))
+    return sorted(set(labels))
+
+
+def SegmentationConfigFor(scenario, object_name: str) -> SegmentationConfig:
+    """Segmentation settings with the object's prior position from the scenario."""
+    obj = next(o for o in scenario.objects if o.name == object_name)
+    return SegmentationConfig(
+        prior_xy=(float(np.mean(obj.x_range)), float(np.mean(obj.y_range)))
+    )
+
+
+def PoseConfigFor(scenario, object_name: str) -> PoseConfig:
+    """Pose settings with the object's yaw prior and body depth."""
+    from lfd_drake.scripted import OBJECT_GEOMETRY
+
+    obj = next(o for o in scenario.objects if o.name == object_name)
+    geom = OBJECT_GEOMETRY.get(object_name)
+    return PoseConfig(
+        yaw_prior_deg=float(np.mean(obj.yaw_range_deg)),
+        body_depth=2 * geom.hinge_x if geom is not None else None,
+        body_width=2 * geom.half_width if geom is not None else None,
+    )
+
+
+@dc.dataclass
+class PerceptionChain:
+    """The systems :func:`AddPerceptionChain` added, and its output ports."""
+
+    segmenter: ObjectSegmenter
+    pose: ObjectPoseEstimator
+    action: ActionFrame
+    encoder: PointCloudEncoder | None
+    ports: dict
+
+
+def AddPerceptionChain(
+    builder: DiagramBuilder,
+    station,
+    scenario,
+    object_name: str,
+    *,
+    camera: str = "camera",
+    pcae=None,
+    segmentation: SegmentationConfig | None = None,
+    pose: PoseConfig | None = None,
+    with_features: bool = True,
+    prefix: str = "perception",
+) -> PerceptionChain:
+    """Adds segmenter, pose estimator, action frame and (optionally) encoder.
+
+    Returns the systems and the output ports by name: ``object_cloud``,
+    ``has_observation``, ``object_mask``, ``X_WO``, ``pose_valid``, ``action`` and
+    ``features``. ``pcae`` defaults to :func:`LoadPcae`'s shipped weights.
+    """
+    cam = scenario.cameras[camera]
+    if not (cam.depth and cam.label):
+        raise ValueError(
+            f"cameras.{camera}: perception needs depth and label images "
+            "(depth: true, label: true)"
+        )
+    robot = scenario.robot.model_instance
+    segmenter = builder.AddNamedSystem(
+        f"{prefix}.segmenter",
+        ObjectSegmenter(
+            cam,
+            RobotLabels(station, robot),
+            segmentation or SegmentationConfigFor(scenario, object_name),
+        ),
+    )
+    builder.Connect(
+        station.GetOutputPort(f"{camera}.depth_image"),
+        segmenter.GetInputPort("depth_image"),
+    )
+    builder.Connect(
+        station.GetOutputPort(f"{camera}.label_image"),
+        segmenter.GetInputPort("label_image"),
+    )
+    builder.Connect(
+        station.GetOutputPort(f"{camera}.X_WC"), segmenter.GetInputPort("X_WC")
+    )
+    estimator = builder.AddNamedSystem(
+        f"{prefix}.pose",
+        ObjectPoseEstimator(pose or PoseConfigFor(scenario, object_name)),
+    )
+    builder.Connect(
+        segmenter.GetOutputPort("object_cloud"), estimator.GetInputPort("object_cloud")
+    )
+    action = builder.AddNamedSystem(f"{prefix}.action", ActionFrame())
+    builder.Connect(station.GetOutputPort(f"{robot}.X_WE"), action.GetInputPort("X_WE"))
+    builder.Connect(estimator.GetOutputPort("X_WO"), action.GetInputPort("X_WO"))
+    builder.Connect(
+        estimator.GetOutputPort("pose_valid"), action.GetInputPort("pose_valid")
+    )
+    ports = {
+        "object_cloud": segmenter.GetOutputPort("object_cloud"),
+        "has_observation": segmenter.GetOutputPort("has_observation"),
+        "object_mask": segmenter.GetOutputPort("object_mask"),
+        "X_WO": estimator.GetOutputPort("X_WO"),
+        "pose_valid": estimator.GetOutputPort("pose_valid"),
+        "action": action.GetOutputPort("action"),
+    }
+    encoder = None
+    if with_features:
+        encoder = builder.AddNamedSystem(
+            f"{prefix}.encoder", PointCloudEncoder(pcae or LoadPcae())
+        )
+        builder.Connect(
+            segmenter.GetOutputPort("object_cloud"),
+            encoder.GetInputPort("object_cloud"),
+        )
+        builder.Connect(estimator.GetOutputPort("X_WO"), encoder.GetInputPort("X_WO"))
+        builder.Connect(
+            estimator.GetOutputPort("pose_valid"), encoder.GetInputPort("pose_valid")
+        )
+        ports["features"] = encoder.GetOutputPort("features")
+    return PerceptionChain(segmenter, estimator, action, encoder, ports)
