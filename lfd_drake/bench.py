@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from lfd_drake import DIAGRAMS_DIR
 from lfd_drake.scenario import LoadScenario
 
 
@@ -111,10 +112,84 @@ def _render_ms(scenario, cam: str, samples: int) -> dict:
     return out
 
 
+def bench_perception(
+    scenario_files: list[str],
+    views: int = 16,
+    seed: int = 0,
+    pcae_path: str | None = None,
+    probe_views: int = 120,
+) -> dict:
+    """Perception scored against ground truth over random rendered views.
+
+    Per object: ``views`` views (half with the arm near the box, in front of it
+    for the camera), random object pose and lid angle. ``ms_per_frame`` times
+    cloud + self-filter + segmentation + pose + PCAE encoding of one frame (the
+    render itself is in ``bench station``). ``pcae_lid_angle_probe_r2``: a ridge
+    probe from the 128-D features to the lid angle, fitted on two thirds of
+    ``probe_views`` views per object and scored on the held-out third.
+    """
+    from lfd_drake.perception.evaluate import PerceptionProbe
+    from lfd_drake.perception.systems import LoadPcae
+    from lfd_drake.pretrain import LidAngleProbe
+
+    pcae = LoadPcae(pcae_path)
+    ious, pos, yaw, ms, removed = [], [], [], [], []
+    feats, angles = [], []
+    per_object = {}
+    for path in scenario_files:
+        scenario = LoadScenario(filename=path, data="cameras: {camera: {rgb: false}}")
+        name = scenario.objects[0].name
+        probe = PerceptionProbe(scenario, name, pcae=pcae)
+        rng = np.random.default_rng(seed)
+        probe.View(rng)  # warm-up (first render)
+        o_iou, o_pos, o_yaw = [], [], []
+        for k in range(max(views, probe_views)):
+            view = probe.View(rng, arm_near_box=(k % 2 == 1))
+            if view["features"] is not None:
+                feats.append(view["features"])
+                angles.append(view["true_lid_angle"])
+            if k >= views:
+                continue
+            s = probe.Score(view)
+            o_iou.append(s["iou"])
+            o_pos.append(s["pos_err_cm"])
+            o_yaw.append(s["yaw_err_deg"])
+            removed.append(s["robot_removed_fraction"])
+            ms.append(1000 * view["seconds"])
+        per_object[name] = {
+            "segmentation_iou_mean": round(float(np.mean(o_iou)), 4),
+            "pose_error_cm_max": round(float(np.max(o_pos)), 3),
+            "yaw_error_deg_max": round(float(np.max(o_yaw)), 3),
+        }
+        ious += o_iou
+        pos += o_pos
+        yaw += o_yaw
+    return {
+        "views": len(ious),
+        "segmentation_iou_mean": round(float(np.mean(ious)), 4),
+        "segmentation_iou_min": round(float(np.min(ious)), 4),
+        "pose_error_cm_max": round(float(np.max(pos)), 3),
+        "pose_error_cm_mean": round(float(np.mean(pos)), 3),
+        "yaw_error_deg_max": round(float(np.max(yaw)), 3),
+        "self_filter_removed_min": round(float(np.min(removed)), 5),
+        "ms_per_frame": round(float(np.median(ms)), 2),
+        "ms_per_frame_p90": round(float(np.percentile(ms, 90)), 2),
+        "pcae_lid_angle_probe_r2": round(
+            LidAngleProbe(np.asarray(feats), np.asarray(angles), seed), 4
+        ),
+        "per_object": per_object,
+    }
+
+
 def bench_main(args) -> int:
     cores = _pin_cores(args.cores)
     if args.what == "station":
         results = bench_station(args.scenario, seconds=args.seconds, seed=args.seed)
+    elif args.what == "perception":
+        files = [str(DIAGRAMS_DIR / f"{n}.scenario.yaml") for n in ("box1", "box2")]
+        results = bench_perception(
+            files, views=args.views, seed=args.seed, pcae_path=args.pcae
+        )
     else:
         raise SystemExit(f"unknown benchmark '{args.what}'")
     results["cores"] = cores

@@ -18,6 +18,11 @@ def _add_render(sub) -> None:
     p.add_argument(
         "--opening", action="append", help="NAME=VALUE initial opening, repeatable"
     )
+    p.add_argument(
+        "--segmentation",
+        action="store_true",
+        help="overlay the segmented object and its bounding box",
+    )
 
     def run(args):
         from lfd_drake.render import render_main
@@ -51,10 +56,12 @@ def _add_replay(sub) -> None:
 
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
-    p.add_argument("what", choices=["station"])
+    p.add_argument("what", choices=["station", "perception"])
     p.add_argument("--scenario", default=str(DIAGRAMS_DIR / "box1.scenario.yaml"))
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--views", type=int, default=16, help="perception: views each")
+    p.add_argument("--pcae", default=None, help="perception: PCAE weights file")
     p.add_argument(
         "--cores", type=int, default=1, help="pin to this many cores (0: no pinning)"
     )

@@ -96,8 +96,15 @@ def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
         ax.set_title(key)
         ax.axis("off")
     if "segmentation" in images:
-        seg = images["segmentation"]
+        from scipy import ndimage
+
+        # Depth dropout leaves pinholes in the mask; close them for display.
+        seg = ndimage.binary_fill_holes(
+            ndimage.binary_closing(images["segmentation"], iterations=2)
+        )
         axes[0].contour(seg.astype(float), levels=[0.5], colors="magenta")
+    for edge in images.get("bounding_box_uv", []):
+        axes[0].plot(edge[:, 0], edge[:, 1], color="yellow", linewidth=1.5)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -106,6 +113,55 @@ def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
     fig.savefig(out, dpi=90)
     plt.close(fig)
     return out
+
+
+def _add_segmentation(images: dict, scenario, camera: str) -> None:
+    """Runs the perception chain on the captured frame; adds the object mask and
+    the projected bounding box (perceived pose, known footprint, seen height)."""
+    from lfd_drake.perception.systems import (
+        ObjectPoseEstimator,
+        ObjectSegmenter,
+        PoseConfigFor,
+        RobotLabels,
+        SegmentationConfigFor,
+    )
+
+    station, context = images["station"], images["context"]
+    name = scenario.objects[0].name
+    seg = ObjectSegmenter(
+        scenario.cameras[camera],
+        RobotLabels(station, scenario.robot.model_instance),
+        SegmentationConfigFor(scenario, name),
+    )
+    X_WC = station.GetOutputPort(f"{camera}.X_WC").Eval(context)
+    out = seg.segment(images["depth"], images["label"], X_WC)
+    images["segmentation"] = out["mask"]
+    pose_config = PoseConfigFor(scenario, name)
+    X_WO, ok = ObjectPoseEstimator(pose_config).estimate(out["points"])
+    images["perceived_X_WO"] = X_WO if ok else None
+    if not ok or pose_config.body_depth is None:
+        return
+    P_O = (out["points"] - X_WO.translation()) @ X_WO.rotation().matrix()
+    d, w, h = pose_config.body_depth, pose_config.body_width, float(P_O[:, 2].max())
+    corners = np.array(
+        [
+            [sx * d / 2, sy * w / 2, sz * h]
+            for sz in (0, 1)
+            for sy in (-1, 1)
+            for sx in (-1, 1)
+        ]
+    )
+    p_W = corners @ X_WO.rotation().matrix().T + X_WO.translation()
+    X_CW = X_WC.inverse()
+    p_C = p_W @ X_CW.rotation().matrix().T + X_CW.translation()
+    info = scenario.cameras[camera].MakeCameras()[1].core().intrinsics()
+    uv = np.c_[
+        info.focal_x() * p_C[:, 0] / p_C[:, 2] + info.center_x(),
+        info.focal_y() * p_C[:, 1] / p_C[:, 2] + info.center_y(),
+    ]
+    edges = [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4)]
+    edges += [(0, 4), (1, 5), (2, 6), (3, 7)]
+    images["bounding_box_uv"] = [uv[[a, b]] for a, b in edges]
 
 
 def render_main(args) -> int:
@@ -119,6 +175,8 @@ def render_main(args) -> int:
     images = CaptureCameraImages(
         scenario, camera=args.camera, seed=args.seed, openings=openings
     )
+    if getattr(args, "segmentation", False):
+        _add_segmentation(images, scenario, args.camera)
     path = SaveCameraFigure(images, args.out, title=f"{args.scenario} seed {args.seed}")
     stats = {}
     if "label" in images and "depth" in images:

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull, Delaunay, cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial.transform import Rotation
 
 __all__ = [
@@ -357,12 +357,17 @@ def pick_object_cluster(
 
 
 def _inside_xy_hull(hull_points: np.ndarray, query: np.ndarray) -> np.ndarray:
-    """Whether each ``query`` xy point lies in the convex hull of ``hull_points``."""
+    """Whether each ``query`` xy point lies in the convex hull of ``hull_points``.
+
+    Uses the hull's facet inequalities (``Delaunay.find_simplex`` took ~300 ms a
+    call here, even for a 20-vertex hull).
+    """
     try:
-        tri = Delaunay(hull_points[ConvexHull(hull_points).vertices])
+        hull = ConvexHull(np.asarray(hull_points, dtype=np.float64))
     except Exception:  # degenerate hull
         return np.zeros(len(query), dtype=bool)
-    return tri.find_simplex(query) >= 0
+    q = np.asarray(query, dtype=np.float64).reshape(-1, 2)
+    return np.all(q @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9, axis=1)
 
 
 def segment_object(

@@ -100,6 +100,8 @@ class PoseConfig:
     #: behind the hinge-side wall [m].
     edge_quantile: float = 0.99
     back_overhang: float = 0.005
+    #: The pose is fitted to at most this many of the cloud's points (strided).
+    max_points: int = 5000
 
 
 def _camera_rays(config: CameraConfig, stride: int) -> np.ndarray:
@@ -266,7 +268,8 @@ class ObjectSegmenter(LeafSystem):
             return None
         main = int(near[np.argmax([len(members[i]) for i in near])])
         chosen = {main}
-        inside = _inside_xy_hull(p_W[members[main], :2], centroids)
+        main_xy = p_W[members[main], :2]
+        inside = _inside_xy_hull(main_xy[:: len(main_xy) // 3000 + 1], centroids)
         chosen |= set(np.flatnonzero(inside).tolist())
         if k > 1 and robot.any():
             # Pixel image of cluster ids (-1: none) over the sampled pixels.
@@ -381,6 +384,8 @@ class ObjectPoseEstimator(LeafSystem):
         """
         c = self._config
         P = np.asarray(points, dtype=np.float64)
+        # A few thousand points fix a 2-D footprint; the full cloud is 20-40k.
+        P = P[:: len(P) // c.max_points + 1]
         height = footprint_height(P, c.table_height)
         F = P[P[:, 2] <= c.table_height + height + 1e-9][:, :2]
         if len(F) < 3:
