@@ -52,6 +52,11 @@ class EpisodeResult:
     sim_seconds: float
     wall_seconds: float
     trajectory: TrajectoryLog | None = None
+    #: Per sample time (``Run(sample_times=...)``): ``time``, ``q``, ``X_WE``
+    #: and, with perception, ``X_WO``, ``action``, ``features``,
+    #: ``no_observation``, optionally ``cloud``; plus ``lid_angle_true`` (ground
+    #: truth, evaluation only).
+    frames: dict | None = None
 
     @property
     def realtime_factor(self) -> float:
@@ -69,8 +74,21 @@ class EpisodeRunner:
         include_cameras: bool = True,
         record_period: float | None = 1.0 / 30.0,
         opening_log_period: float = 0.05,
+        perception_object: str | None = None,
+        pcae=None,
+        cloud_points: int = 0,
     ) -> None:
+        """
+        Args:
+            perception_object: add the perception chain for this object (needs
+                the camera); its outputs are then sampled by ``Run``.
+            pcae: the PCAE encoder (default: the shipped weights).
+            cloud_points: also record the segmented cloud, resampled to this many
+                points in the perceived object frame (0: no clouds).
+        """
         self.scenario = scenario
+        self.perception_object = perception_object
+        self.cloud_points = int(cloud_points)
         builder = DiagramBuilder()
         self.station = builder.AddNamedSystem(
             "station",
@@ -100,6 +118,14 @@ class EpisodeRunner:
             if record_period
             else None
         )
+        if perception_object is not None:
+            from lfd_drake.perception.systems import AddPerceptionChain
+
+            chain = AddPerceptionChain(
+                builder, self.station, scenario, perception_object, pcae=pcae
+            )
+            for name, port in chain.ports.items():
+                builder.ExportOutput(port, f"perception.{name}")
         self.diagram = builder.Build()
         self.controller_plant = MakeControllerPlant(scenario)
         self.simulator = Simulator(self.diagram)
@@ -134,6 +160,7 @@ class EpisodeRunner:
         duration: float | None = None,
         X_WO: dict | None = None,
         metadata: dict | None = None,
+        sample_times: list[float] | None = None,
     ) -> EpisodeResult:
         """Simulates one path (already in the world frame) from a reset context.
 
@@ -172,6 +199,16 @@ class EpisodeRunner:
         self.simulator.Initialize()
         t_end = times[-1] + settle if duration is None else float(duration)
         wall = time.perf_counter()
+        frames = None
+        if sample_times is not None:
+            samples = []
+            for t in sorted(float(x) for x in sample_times if x <= t_end):
+                self.simulator.AdvanceTo(t)
+                samples.append(self._Sample(context, station_context))
+            frames = {
+                k: np.asarray([f[k] for f in samples])
+                for k in (samples[0] if samples else {})
+            }
         self.simulator.AdvanceTo(t_end)
         wall = time.perf_counter() - wall
         openings_log, final, moved = {}, {}, {}
@@ -210,7 +247,49 @@ class EpisodeRunner:
             sim_seconds=t_end,
             wall_seconds=wall,
             trajectory=traj,
+            frames=frames,
         )
+
+    def _Sample(self, context, station_context) -> dict:
+        """One frame of what the robot knows (and the ground truth, separately)."""
+        robot = self.scenario.robot.model_instance
+        frame = {
+            "time": context.get_time(),
+            "q": np.array(
+                self.station.GetOutputPort(f"{robot}.state").Eval(station_context)[:9]
+            ),
+            "X_WE": self.station.GetOutputPort(f"{robot}.X_WE")
+            .Eval(station_context)
+            .GetAsMatrix4(),
+        }
+        obj = self.perception_object
+        if obj is None:
+            return frame
+        d = self.diagram
+        valid = d.GetOutputPort("perception.pose_valid").Eval(context)[0] > 0.5
+        X_WO = d.GetOutputPort("perception.X_WO").Eval(context)
+        frame["X_WO"] = X_WO.GetAsMatrix4()
+        frame["no_observation"] = not valid
+        action = np.array(d.GetOutputPort("perception.action").Eval(context))
+        frame["action"] = action if valid else np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        frame["features"] = np.array(
+            d.GetOutputPort("perception.features").Eval(context)
+        )
+        if self.cloud_points:
+            from lfd_drake.perception.geometry import resample_points, to_object_frame
+
+            pts = d.GetOutputPort("perception.object_cloud").Eval(context).xyzs().T
+            if valid and len(pts):
+                P_O = to_object_frame(pts, frame["X_WO"])
+                frame["cloud"] = resample_points(P_O, self.cloud_points, seed=0)
+            else:
+                frame["cloud"] = np.zeros((self.cloud_points, 3))
+        o = next(x for x in self.scenario.objects if x.name == obj)
+        signal = "lid_angle" if o.kind == "hinged_lid" else "opening"
+        frame["lid_angle_true"] = float(
+            self.station.GetOutputPort(f"{obj}.{signal}").Eval(station_context)[0]
+        )
+        return frame
 
     def RunScripted(
         self,
