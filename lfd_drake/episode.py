@@ -77,6 +77,7 @@ class EpisodeRunner:
         perception_object: str | None = None,
         pcae=None,
         cloud_points: int = 0,
+        camera_holds: bool = True,
     ) -> None:
         """
         Args:
@@ -85,6 +86,9 @@ class EpisodeRunner:
             pcae: the PCAE encoder (default: the shipped weights).
             cloud_points: also record the segmented cloud, resampled to this many
                 points in the perceived object frame (0: no clouds).
+            camera_holds: see :func:`~lfd_drake.station.MakeStation`; a recorder
+                that samples perception at given times renders only then with
+                False.
         """
         self.scenario = scenario
         self.perception_object = perception_object
@@ -92,7 +96,12 @@ class EpisodeRunner:
         builder = DiagramBuilder()
         self.station = builder.AddNamedSystem(
             "station",
-            MakeStation(scenario, meshcat=meshcat, include_cameras=include_cameras),
+            MakeStation(
+                scenario,
+                meshcat=meshcat,
+                include_cameras=include_cameras,
+                camera_holds=camera_holds,
+            ),
         )
         first = RigidTransform()
         self.source = PoseTrajectorySource.AddToBuilder(

@@ -249,12 +249,16 @@ def _add_renderer(scene_graph, name: str, renderer_class: str) -> None:
     scene_graph.AddRenderer(name, MakeRenderEngineVtk(RenderEngineVtkParams()))
 
 
-def _add_camera(builder, plant, scene_graph, name, config, scenario) -> dict:
+def _add_camera(
+    builder, plant, scene_graph, name, config, scenario, holds: bool = True
+) -> dict:
     """An RgbdSensor sampled at ``config.fps`` by zero-order holds.
 
     Only the images the config asks for (``rgb``, ``depth``, ``label``) are held
     and so rendered: each costs a render per sample (about 70, 20 and 30 ms at
-    640x480 here), so a perception-only camera leaves colour off.
+    640x480 here), so a perception-only camera leaves colour off. With
+    ``holds=False`` the images are rendered on demand instead, whenever a
+    consumer evaluates them (e.g. a recorder sampling only at keyframes).
     """
     if config.X_PB.base_frame not in (None, "", "world"):
         raise ScenarioError(
@@ -279,6 +283,8 @@ def _add_camera(builder, plant, scene_graph, name, config, scenario) -> dict:
     period = 1.0 / config.fps
 
     def held(port, model, signal: str):
+        if not holds:
+            return port
         zoh = builder.AddNamedSystem(
             f"{name}.{signal}_hold",
             ZeroOrderHold(period, AbstractValue.Make(model), config.capture_offset),
@@ -445,6 +451,7 @@ def MakeStation(
     meshcat: Meshcat | None = None,
     *,
     include_cameras: bool = True,
+    camera_holds: bool = True,
 ) -> Diagram:
     """Builds the station diagram for ``scenario`` (see the module docstring).
 
@@ -452,6 +459,8 @@ def MakeStation(
         scenario: a loaded :class:`~lfd_drake.scenario.Scenario`.
         meshcat: if given, the plant is visualised there (scenario.visualization).
         include_cameras: set False to leave out every camera (physics-only runs).
+        camera_holds: sample the cameras at their fps with zero-order holds
+            (default); False renders on demand, when a consumer evaluates a port.
     """
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
@@ -482,7 +491,9 @@ def MakeStation(
     if include_cameras:
         for name, config in scenario.cameras.items():
             outputs.update(
-                _add_camera(builder, plant, scene_graph, name, config, scenario)
+                _add_camera(
+                    builder, plant, scene_graph, name, config, scenario, camera_holds
+                )
             )
     if meshcat is not None:
         ApplyVisualizationConfig(scenario.visualization, builder, meshcat=meshcat)
