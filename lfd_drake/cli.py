@@ -96,6 +96,32 @@ def _add_pretrain(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _add_record(sub) -> None:
+    p = sub.add_parser(
+        "record", help="record simulated demonstrations (positives and near-misses)"
+    )
+    p.add_argument("--object", default="box1", help="comma-separated, e.g. box1,box2")
+    p.add_argument("--skill", default="open", help="open, close or open,close")
+    p.add_argument("--mode", default="keyframe", help="keyframe, continuous or both")
+    p.add_argument("--positives", type=int, default=4)
+    p.add_argument("--near-misses", type=int, default=4)
+    p.add_argument("--teachers", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=10.0, help="continuous rate [Hz]")
+    p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
+    p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--out", required=True)
+
+    def run(args):
+        from lfd_drake.recorder import record_main
+
+        return record_main(args)
+
+    p.set_defaults(func=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lfd-drake",
@@ -107,8 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_pretrain(sub)
     from lfd_drake.dataset import add_dataset_parser
+    from lfd_drake.experiments import add_experiment_parser
 
     add_dataset_parser(sub)
+    add_experiment_parser(sub)
+    _add_record(sub)
     return parser
 
 

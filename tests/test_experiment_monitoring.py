@@ -1,0 +1,389 @@
+"""The monitoring experiment (thesis chapter 6) on a small synthetic dataset.
+
+The dataset has two tasks, one keyframe and one continuous, whose 128-D features
+follow a left-to-right latent progress s = 0 .. 1 through a fixed random linear map
+plus noise; the near-misses stop halfway or go back towards the start. On such easy
+data a goal model must tell positives from near-misses well above chance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfd_drake.dataset import Demonstration, DemoSet
+from lfd_drake.experiments import add_experiment_parser
+from lfd_drake.experiments.monitoring import (
+    RESULTS_FILE,
+    expand_methods,
+    format_tables,
+    method_applies,
+    read_results,
+    run_monitoring,
+    split_counts,
+    split_indices,
+)
+
+EPOCHS = 60
+EVAL_EVERY = 20
+#: One Baum-Welch restart per HMM keeps the tests fast (the default is 3).
+HMM = {"hmm_restarts": 1}
+N_POS = 8
+N_NM = 4
+TASKS = (
+    ("box1", "open", "keyframe", (6, 9)),
+    ("drawer", "open", "continuous", (16, 22)),
+)
+
+
+# --------------------------------------------------------------------------- data
+
+
+def _progress_demo(
+    rng: np.random.Generator,
+    W: np.ndarray,
+    s: np.ndarray,
+    *,
+    object: str,
+    skill: str,
+    mode: str,
+    index: int,
+    label: str,
+    kind: str = "",
+) -> Demonstration:
+    T = s.size
+    phi = np.stack([s, s**2, np.sin(np.pi * s), np.cos(np.pi * s)], axis=1)
+    features = (phi @ W + 0.15 * rng.normal(size=(T, W.shape[1]))).astype(np.float32)
+    # Smooth end-effector path in the object frame; rotation about z grows with s.
+    xyz = np.stack([0.3 * s, 0.1 * np.sin(np.pi * s), 0.2 + 0.05 * s], axis=1)
+    xyz += 0.002 * rng.normal(size=xyz.shape)
+    half = 0.15 * s
+    quat = np.stack([np.cos(half), 0 * s, 0 * s, np.sin(half)], axis=1)
+    X = np.tile(np.eye(4), (T, 1, 1))
+    X[:, :3, 3] = xyz
+    final = float(s[-1])
+    return Demonstration(
+        object=object,
+        skill=skill,
+        mode=mode,
+        label=label,
+        near_miss_kind=kind,
+        teacher="synthetic",
+        teacher_seed=index,
+        demo_index=index,
+        final_opening=final,
+        max_opening=float(s.max()),
+        object_displacement=0.0,
+        success=label == "positive",
+        label_agrees=True,
+        time=np.arange(T, dtype=np.float64),
+        q=np.zeros((T, 9)),
+        X_WE=X,
+        X_WO=np.tile(np.eye(4), (T, 1, 1)),
+        action=np.concatenate([xyz, quat], axis=1),
+        features=features,
+        no_observation=np.zeros(T, bool),
+    )
+
+
+def make_dataset(directory: Path) -> Path:
+    """Write the two synthetic sets under ``directory``."""
+    for k, (obj, skill, mode, (t_lo, t_hi)) in enumerate(TASKS):
+        rng = np.random.default_rng(100 + k)
+        W = rng.normal(size=(4, 128))
+        demos = []
+        for i in range(N_POS):
+            T = int(rng.integers(t_lo, t_hi + 1))
+            s = np.clip(np.linspace(0, 1, T) + 0.02 * rng.normal(size=T), 0, 1)
+            demos.append(
+                _progress_demo(
+                    rng, W, s, object=obj, skill=skill, mode=mode, index=i,
+                    label="positive",
+                )
+            )  # fmt: skip
+        for j in range(N_NM):
+            T = int(rng.integers(t_lo, t_hi + 1))
+            if j % 2 == 0:
+                s, kind = np.linspace(0, 0.5, T), "stops_halfway"
+            else:
+                up = np.linspace(0, 0.8, T - T // 3)
+                s, kind = (
+                    np.concatenate([up, np.linspace(0.8, 0.1, T // 3)]),
+                    "goes_back",
+                )
+            demos.append(
+                _progress_demo(
+                    rng, W, s, object=obj, skill=skill, mode=mode, index=N_POS + j,
+                    label="near_miss", kind=kind,
+                )
+            )  # fmt: skip
+        DemoSet.in_dir(directory, obj, skill, mode).extend(demos)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("demos"))
+
+
+@pytest.fixture(scope="module")
+def base_run(data_dir, tmp_path_factory):
+    """ours + pca, 2 seeds, both tasks, jobs=1."""
+    out = tmp_path_factory.mktemp("mon") / "out"
+    t0 = time.perf_counter()
+    summary = run_monitoring(
+        data_dir,
+        methods="ours,pca",
+        seeds=2,
+        out=out,
+        jobs=1,
+        epochs=EPOCHS,
+        eval_every=EVAL_EVERY,
+        **HMM,
+    )
+    return out, summary, time.perf_counter() - t0
+
+
+def _lines(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def _key(r: dict) -> tuple:
+    return (r["task"], r["method"], r["seed"])
+
+
+# --------------------------------------------------------------------------- units
+
+
+def test_split_is_deterministic_disjoint_and_sized():
+    assert split_counts(8) == (4, 2, 2)
+    assert split_counts(40) == (20, 10, 10)
+    a = split_indices(8, 4, seed=3, task="box1_open_keyframe")
+    b = split_indices(8, 4, seed=3, task="box1_open_keyframe")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert sorted(np.concatenate([a["train"], a["val"], a["test"]])) == list(range(8))
+    assert a["near_miss"].size == 2 and len(set(a["near_miss"])) == 2
+    # Fewer near-misses than test positives: all of them.
+    assert split_indices(8, 1, 0, "t")["near_miss"].tolist() == [0]
+    others = [split_indices(8, 4, s, "box1_open_keyframe")["train"] for s in range(6)]
+    others += [split_indices(8, 4, 3, "drawer_open_keyframe")["train"]]
+    assert len({tuple(o) for o in others}) > 1
+    with pytest.raises(ValueError):
+        split_counts(2)
+
+
+def test_methods_and_ablation_variants():
+    assert expand_methods("OURS, pca,ours") == ["ours", "pca"]
+    abl = expand_methods(["pca"], ablation=True)
+    assert abl[:2] == ["pca", "ours"]
+    assert {
+        "ours:no_nsp",
+        "ours:no_decoder",
+        "ours:no_decoder_no_contrastive",
+        "ours:no_action",
+        "ours:no_contrastive",
+    } <= set(abl)
+    assert all(method_applies(m, "keyframe") for m in abl)
+    cont = [m for m in abl if method_applies(m, "continuous")]
+    assert cont == ["pca", "ours", "ours:no_nsp", "ours:no_decoder", "ours:no_action"]
+    for bad in ("lda", "pca:no_nsp", "ours:no_such"):
+        with pytest.raises(ValueError):
+            expand_methods(bad)
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def test_results_one_line_per_job_and_sane(base_run):
+    out, summary, _ = base_run
+    recs = _lines(out / RESULTS_FILE)
+    assert len(recs) == 2 * 2 * 2
+    assert len({_key(r) for r in recs}) == len(recs)
+    for r in recs:
+        assert r["error"] is None
+        assert 0.0 <= r["accuracy"] <= 1.0
+        assert 0.0 <= r["optimal_accuracy"] <= 1.0
+        # Same terminal-state rule in both, so the optimal threshold is never worse.
+        assert r["optimal_accuracy"] >= r["accuracy"] - 1e-12
+        assert (r["n_train"], r["n_val"], r["n_test"], r["n_near_miss"]) == (4, 2, 2, 2)
+        assert not set(r["train_ids"]) & set(r["test_ids"])
+        assert not set(r["val_ids"]) & set(r["test_ids"])
+        assert r["n_states"] >= 1 and r["train_seconds"] > 0
+        if r["method"] == "ours":
+            assert [e for e, _ in r["select_history"]] == [19, 39, 59]
+            assert r["best_epoch"] in (19, 39, 59)
+        else:
+            assert r["best_epoch"] is None
+    assert summary["run"] == {**summary["run"], "computed": 8, "skipped": 0}
+    # Positives vs near-misses on this easy data: clearly above chance (0.5).
+    for m, chance_plus in (("pca", 0.7), ("ours", 0.6)):
+        accs = [r["accuracy"] for r in recs if r["method"] == m]
+        assert np.mean(accs) > chance_plus, (m, accs)
+
+
+def test_summary_has_table_6_1_layout(base_run):
+    out, summary, _ = base_run
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["table_6_1"] == summary["table_6_1"]
+    assert summary["methods"] == ["ours", "pca"]
+    for m in ("ours", "pca"):
+        for mode in ("keyframe", "continuous"):
+            cell = summary["table_6_1"][m][mode]
+            for thr in ("normal", "optimal"):
+                assert set(cell[thr]) == {"mean", "std", "n_tasks", "n_seeds"}
+                assert cell[thr]["n_tasks"] == 1 and cell[thr]["n_seeds"] == 2
+                assert 0.0 <= cell[thr]["mean"] <= 1.0
+            assert cell["optimal"]["mean"] >= cell["normal"]["mean"] - 1e-12
+    for task in ("box1_open_keyframe", "drawer_open_continuous"):
+        e = summary["per_task"][task]["pca"]
+        assert set(e["normal"]) == {"mean", "std", "n"} and e["normal"]["n"] == 2
+    # Table 6.1 cell = mean over the mode's tasks of the per-task means.
+    kf = summary["per_task"]["box1_open_keyframe"]["ours"]["normal"]["mean"]
+    assert summary["table_6_1"]["ours"]["keyframe"]["normal"]["mean"] == pytest.approx(
+        kf
+    )
+    table = (out / "table.txt").read_text()
+    assert table == format_tables(summary)
+    assert "Table 6.1" in table and "drawer_open_continuous" in table
+    for name in ("fig6_1_normal.png", "fig6_2_optimal.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (out / "fig6_4_ablation.png").exists()
+
+
+def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
+    out0, summary0, first_seconds = base_run
+    out = tmp_path / "out"
+    shutil.copytree(out0, out)
+    before = (out / RESULTS_FILE).read_text()
+    t0 = time.perf_counter()
+    s = run_monitoring(
+        data_dir,
+        methods="ours,pca",
+        seeds=2,
+        out=out,
+        epochs=EPOCHS,
+        eval_every=EVAL_EVERY,
+        plots=False,
+        **HMM,
+    )
+    assert s["run"]["computed"] == 0 and s["run"]["skipped"] == 8
+    assert (out / RESULTS_FILE).read_text() == before
+    assert time.perf_counter() - t0 < max(5.0, 0.5 * first_seconds)
+    assert s["table_6_1"] == summary0["table_6_1"]
+
+    # A crash mid-append leaves a torn last line: it is dropped, nothing recomputed.
+    with open(out / RESULTS_FILE, "a") as f:
+        f.write('{"task": "box1_open_keyframe", "meth')
+    with pytest.warns(RuntimeWarning, match="torn"):
+        s = run_monitoring(
+            data_dir, methods="ours,pca", seeds=2, out=out, epochs=EPOCHS,
+            eval_every=EVAL_EVERY, plots=False, **HMM,
+        )  # fmt: skip
+    assert s["run"]["computed"] == 0
+    assert (out / RESULTS_FILE).read_text() == before
+
+    # Other settings for finished jobs: refused unless forced.
+    with pytest.raises(ValueError, match="other settings"):
+        run_monitoring(
+            data_dir, methods="pca", seeds=2, out=out, epochs=EPOCHS,
+            eval_every=5, plots=False, **HMM,
+        )  # fmt: skip
+    s = run_monitoring(
+        data_dir, methods="pca", seeds=[1], out=out, epochs=EPOCHS,
+        eval_every=EVAL_EVERY, sets=["box1_open_keyframe"], force=True, plots=False,
+        **HMM,
+    )  # fmt: skip
+    assert s["run"]["computed"] == 1
+    recs = _lines(out / RESULTS_FILE)
+    assert len(recs) == 8 and len({_key(r) for r in recs}) == 8
+    old = {_key(r): r for r in json.loads("[" + ",".join(before.splitlines()) + "]")}
+    new = {_key(r): r for r in recs}
+    k = ("box1_open_keyframe", "pca", 1)
+    assert new[k]["accuracy"] == old[k]["accuracy"]  # deterministic recompute
+
+
+def test_jobs_do_not_change_results(base_run, data_dir, tmp_path):
+    out0, _, _ = base_run
+    run_monitoring(
+        data_dir,
+        methods="ours,pca",
+        seeds=2,
+        out=tmp_path / "par",
+        jobs=2,
+        sets=["box1_open_keyframe"],
+        epochs=EPOCHS,
+        eval_every=EVAL_EVERY,
+        plots=False,
+        **HMM,
+    )
+    a = {
+        _key(r): r
+        for r in read_results(out0 / RESULTS_FILE)
+        if r["task"] == "box1_open_keyframe"
+    }
+    b = {_key(r): r for r in read_results(tmp_path / "par" / RESULTS_FILE)}
+    assert a.keys() == b.keys()
+    fields = (
+        "accuracy",
+        "optimal_accuracy",
+        "val_accuracy",
+        "n_states",
+        "threshold",
+        "best_epoch",
+        "select_history",
+        "test_ids",
+        "near_miss_ids",
+    )
+    for k in a:
+        assert {f: a[k][f] for f in fields} == {f: b[k][f] for f in fields}, k
+
+
+def test_ablation_and_latent_figures(data_dir, tmp_path):
+    out = tmp_path / "abl"
+    s = run_monitoring(
+        data_dir,
+        methods="pca",
+        seeds=1,
+        out=out,
+        ablation=True,
+        sets="box1_open_keyframe",
+        epochs=6,
+        eval_every=3,
+        plot_latent_space=True,
+        **HMM,
+    )
+    assert s["run"]["failed"] == 0
+    methods = {r["method"] for r in _lines(out / RESULTS_FILE)}
+    assert len(methods) == 7 and "ours:no_decoder_no_contrastive" in methods
+    assert set(s["table_6_1"]["ours:no_contrastive"]) == {"keyframe"}
+    for name in ("fig6_4_ablation.png", "fig6_5_latent.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_json(base_run, data_dir, tmp_path, capsys):
+    out0, summary0, _ = base_run
+    out = tmp_path / "cli"
+    shutil.copytree(out0, out)
+    parser = argparse.ArgumentParser(prog="lfd-drake")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_experiment_parser(sub)
+    args = parser.parse_args(
+        [
+            "experiment", "monitoring", "--data", str(data_dir), "--out", str(out),
+            "--methods", "pca", "--seeds", "2", "--epochs", str(EPOCHS),
+            "--eval-every", str(EVAL_EVERY), "--hmm-restarts", "1", "--json",
+            "--no-plots",
+        ]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["methods"] == ["pca"]
+    assert printed["run"]["skipped"] == 4 and printed["run"]["computed"] == 0
+    assert printed["table_6_1"]["pca"] == summary0["table_6_1"]["pca"]
