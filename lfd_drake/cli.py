@@ -110,6 +110,7 @@ def _add_record(sub) -> None:
     p.add_argument("--rate", type=float, default=10.0, help="continuous rate [Hz]")
     p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
     p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
+    p.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--out", required=True)

@@ -35,12 +35,20 @@ class HingedLidGeometry:
     tab_depth: float = 0.008
     #: Upper joint limit [rad].
     max_angle: float = 2.0
+    #: How far the lid's front edge overhangs the front wall's outer face (x).
+    front_overhang: float = 0.035
+    #: Half the box's outer width across the hinge (O's y) [m].
+    half_width: float = 0.15
 
 
 #: Geometry per model (checked against the SDFs by the tests).
 OBJECT_GEOMETRY: dict[str, HingedLidGeometry] = {
-    "box1": HingedLidGeometry(hinge_x=0.10, hinge_z=0.126, lid_length=0.235),
-    "box2": HingedLidGeometry(hinge_x=0.08, hinge_z=0.156, lid_length=0.195),
+    "box1": HingedLidGeometry(
+        hinge_x=0.10, hinge_z=0.126, lid_length=0.235, half_width=0.15
+    ),
+    "box2": HingedLidGeometry(
+        hinge_x=0.08, hinge_z=0.156, lid_length=0.195, half_width=0.12
+    ),
 }
 
 # Fingertip (closed fingers) half-thickness across the finger and TCP-to-tip length.
@@ -83,20 +91,43 @@ class LidPathParams:
     sweep_points: int = 6
     #: Forward pitch of the pointing-down hand when opening [deg].
     pitch_deg: float = 25.0
+    #: Scale on the stand-off distances of the start and approach poses (how far
+    #: from the lid the hand comes in from).
+    standoff: float = 1.0
+    #: Extra height of the start pose above the scripted one [m].
+    approach_height: float = 0.0
+    #: Extra height of the retreat pose above the scripted one [m].
+    retreat_height: float = 0.0
 
 
-def open_lid_keyposes(
-    geom: HingedLidGeometry, params: LidPathParams | None = None
-) -> tuple[list[float], list[RigidTransform], list[str]]:
-    """Times, poses ``X_OE`` and phase names of a lid-opening path.
+@dc.dataclass
+class LidPath:
+    """A lid path: waypoint times, poses ``X_OE``, phase names and lid angles.
 
-    The hand points down, pitched forward by ``params.pitch_deg`` so the fingertip
-    leads: the tip goes under the lip and the finger's front face presses on the
-    lip's bottom front edge. A corner on a face is pushed along the face's normal,
-    (cos p, 0, sin p) for pitch p, which lifts the lid (a vertical finger could only
-    drag the edge up by friction). The finger then follows the edge's arc about the
-    hinge to ``sweep_to`` (past vertical), and the lid falls open.
+    ``thetas[i]`` is the lid angle [rad] the finger follows at waypoint ``i`` (the
+    angle the path assumes the lid is at when the finger is in contact there), or
+    NaN where the hand is in free space (start, approach, retreat).
     """
+
+    times: list[float]
+    poses: list[RigidTransform]
+    names: list[str]
+    thetas: list[float]
+
+    def append(self, t: float, X: RigidTransform, name: str, theta: float) -> None:
+        self.times.append(float(t))
+        self.poses.append(X)
+        self.names.append(name)
+        self.thetas.append(float(theta))
+
+    def as_tuple(self) -> tuple[list[float], list[RigidTransform], list[str]]:
+        return list(self.times), list(self.poses), list(self.names)
+
+
+def open_lid_path(
+    geom: HingedLidGeometry, params: LidPathParams | None = None
+) -> LidPath:
+    """The lid-opening path of :func:`open_lid_keyposes`, with its lid angles."""
     p = params or LidPathParams()
     sweep_to = 1.8 if p.sweep_to is None else p.sweep_to
     pitch = np.radians(p.pitch_deg)
@@ -111,37 +142,46 @@ def open_lid_keyposes(
         tcp = corner - (_FINGER_HALF - p.press + back_off) * n + 0.003 * z_E
         return RigidTransform(R, tcp + [0.0, 0.0, -down])
 
-    times, poses, names = [0.0], [tcp_at(0.0, 0.06, -0.06)], ["start"]
+    nan = float("nan")
+    path = LidPath([], [], [], [])
+    path.append(
+        0.0, tcp_at(0.0, 0.06 * p.standoff, -0.06 - p.approach_height), "start", nan
+    )
     t = p.t_approach
-    times.append(t)
-    poses.append(tcp_at(0.0, 0.04, 0.012))
-    names.append("approach")
+    path.append(t, tcp_at(0.0, 0.04 * p.standoff, 0.012), "approach", nan)
     t += p.t_contact
-    times.append(t)
-    poses.append(tcp_at(0.0, p.press, 0.004))
-    names.append("contact")
+    path.append(t, tcp_at(0.0, p.press, 0.004), "contact", 0.0)
     if p.pause > 0:
         t += p.pause
-        times.append(t)
-        poses.append(tcp_at(0.0, 0.0))
-        names.append("pause")
+        path.append(t, tcp_at(0.0, 0.0), "pause", 0.0)
     for k in range(1, p.sweep_points + 1):
         theta = sweep_to * k / p.sweep_points
         t += p.t_sweep / p.sweep_points
-        times.append(t)
-        poses.append(tcp_at(theta, 0.0))
-        names.append("sweep")
+        path.append(t, tcp_at(theta, 0.0), "sweep", theta)
     t += p.t_retreat
-    times.append(t)
-    poses.append(tcp_at(sweep_to, 0.08, -0.05))
-    names.append("retreat")
-    return times, poses, names
+    path.append(t, tcp_at(sweep_to, 0.08, -0.05 - p.retreat_height), "retreat", nan)
+    return path
 
 
-def close_lid_keyposes(
+def open_lid_keyposes(
     geom: HingedLidGeometry, params: LidPathParams | None = None
 ) -> tuple[list[float], list[RigidTransform], list[str]]:
-    """Times, poses ``X_OE`` and phase names of a lid-closing path (lid open)."""
+    """Times, poses ``X_OE`` and phase names of a lid-opening path.
+
+    The hand points down, pitched forward by ``params.pitch_deg`` so the fingertip
+    leads: the tip goes under the lip and the finger's front face presses on the
+    lip's bottom front edge. A corner on a face is pushed along the face's normal,
+    (cos p, 0, sin p) for pitch p, which lifts the lid (a vertical finger could only
+    drag the edge up by friction). The finger then follows the edge's arc about the
+    hinge to ``sweep_to`` (past vertical), and the lid falls open.
+    """
+    return open_lid_path(geom, params).as_tuple()
+
+
+def close_lid_path(
+    geom: HingedLidGeometry, params: LidPathParams | None = None
+) -> LidPath:
+    """The lid-closing path of :func:`close_lid_keyposes`, with its lid angles."""
     p = params or LidPathParams(along=0.75)
     sweep_to = 1.2 if p.sweep_to is None else p.sweep_to
     start = geom.max_angle
@@ -153,36 +193,58 @@ def close_lid_keyposes(
     def at(theta: float, normal: float) -> np.ndarray:
         return _about_hinge(geom, theta, np.array([-r, p.lateral, normal]))
 
-    times, poses, names = [0.0], [], []
-    t = 0.0
-    behind = at(start, outside + 0.10)
-    poses.append(RigidTransform(R_down, behind + [0.0, 0.0, 0.12]))
-    names.append("start")
-    t += p.t_approach
-    times.append(t)
-    poses.append(RigidTransform(R_down, at(start, outside + 0.06)))
-    names.append("approach")
+    nan = float("nan")
+    path = LidPath([], [], [], [])
+    behind = at(start, outside + 0.10 * p.standoff)
+    path.append(
+        0.0,
+        RigidTransform(R_down, behind + [0.0, 0.0, 0.12 + p.approach_height]),
+        "start",
+        nan,
+    )
+    t = p.t_approach
+    path.append(
+        t,
+        RigidTransform(R_down, at(start, outside + 0.06 * p.standoff)),
+        "approach",
+        nan,
+    )
     t += p.t_contact
-    times.append(t)
-    poses.append(RigidTransform(R_down, at(start, outside + 0.004)))
-    names.append("contact")
+    path.append(t, RigidTransform(R_down, at(start, outside + 0.004)), "contact", start)
     if p.pause > 0:
         t += p.pause
-        times.append(t)
-        poses.append(RigidTransform(R_down, at(start, outside)))
-        names.append("pause")
+        path.append(t, RigidTransform(R_down, at(start, outside)), "pause", start)
     for k in range(1, p.sweep_points + 1):
         theta = start + (sweep_to - start) * k / p.sweep_points
         t += p.t_sweep / p.sweep_points
-        times.append(t)
-        poses.append(RigidTransform(R_down, at(theta, outside)))
-        names.append("sweep")
+        path.append(t, RigidTransform(R_down, at(theta, outside)), "sweep", theta)
     t += p.t_retreat
-    times.append(t)
     last = at(sweep_to, outside)
-    poses.append(RigidTransform(R_down, last + [0.06, 0.0, 0.10]))
-    names.append("retreat")
-    return times, poses, names
+    path.append(
+        t,
+        RigidTransform(R_down, last + [0.06, 0.0, 0.10 + p.retreat_height]),
+        "retreat",
+        nan,
+    )
+    return path
+
+
+def close_lid_keyposes(
+    geom: HingedLidGeometry, params: LidPathParams | None = None
+) -> tuple[list[float], list[RigidTransform], list[str]]:
+    """Times, poses ``X_OE`` and phase names of a lid-closing path (lid open)."""
+    return close_lid_path(geom, params).as_tuple()
+
+
+def lid_path(
+    geom: HingedLidGeometry, skill: str, params: LidPathParams | None = None
+) -> LidPath:
+    """:func:`open_lid_path` or :func:`close_lid_path` by ``skill``."""
+    if skill == "open":
+        return open_lid_path(geom, params)
+    if skill == "close":
+        return close_lid_path(geom, params)
+    raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
 
 
 def to_world(

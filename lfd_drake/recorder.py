@@ -1,0 +1,283 @@
+"""Recording demonstrations: teachers -> simulation -> perception -> dataset.
+
+``lfd-drake record --object box1 --skill close --mode keyframe --positives N
+--near-misses N --teachers 3 --seed S --out DIR [--jobs J]`` runs simulated
+teachers (:mod:`lfd_drake.teachers`) through the station with the perception chain
+in the loop, samples what the robot perceives at the teacher's keyframes (keyframe
+mode) or at a fixed rate (continuous mode, default 10 Hz), labels each recording by
+physics and appends it to ``DIR/{object}_{skill}_{mode}.h5``
+(:mod:`lfd_drake.dataset`).
+
+Re-running resumes: demonstrations already in the file are skipped (never
+overwritten unless ``--overwrite``). Demo indices are ``2 i`` for the i-th
+positive and ``2 i + 1`` for the i-th near-miss, so asking for more of either
+later extends the set without renumbering.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lfd_drake import DIAGRAMS_DIR
+
+#: Delay after a keyframe's waypoint at which perception is sampled [s] (the
+#: teacher dwells there in keyframe mode).
+KEYFRAME_SAMPLE_DELAY = 0.05
+
+_WORKER_RUNNERS: dict = {}
+
+
+@dc.dataclass(frozen=True)
+class RecordJob:
+    """One demonstration to record (plain data: it crosses process boundaries)."""
+
+    object_name: str
+    skill: str
+    mode: str
+    label: str  # "positive" | "near_miss"
+    number: int  # i-th positive / near-miss
+    teacher_style: str
+    teacher_seed: int
+    kind: str  # "positive" or the near-miss kind
+    scenario_file: str
+    rate: float = 10.0
+    cloud_points: int = 0
+    replay_dir: str | None = None
+    #: PCAE encoder weights (None: the ones shipped with lfd_drake).
+    pcae_path: str | None = None
+
+    @property
+    def demo_index(self) -> int:
+        return 2 * self.number + (0 if self.label == "positive" else 1)
+
+
+def MakeJobs(
+    object_name: str,
+    skill: str,
+    mode: str,
+    positives: int,
+    near_misses: int,
+    teachers: int,
+    seed: int,
+    *,
+    scenario_file: str | None = None,
+    rate: float = 10.0,
+    cloud_points: int = 0,
+    replay_dir: str | None = None,
+    pcae_path: str | None = None,
+) -> list[RecordJob]:
+    """The jobs of one set: teacher ``i % teachers`` gives demo ``i``; near-miss
+    kinds cycle through the skill's kinds."""
+    from lfd_drake.teachers import NEAR_MISS_KINDS, TEACHER_STYLES
+
+    styles = sorted(TEACHER_STYLES)
+    if not 1 <= teachers <= len(styles):
+        raise ValueError(f"--teachers must be in 1..{len(styles)}, got {teachers}")
+    scenario_file = scenario_file or str(DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    kinds = sorted(NEAR_MISS_KINDS[skill])
+    jobs = []
+    for label, count in (("positive", positives), ("near_miss", near_misses)):
+        for i in range(count):
+            t = i % teachers
+            jobs.append(
+                RecordJob(
+                    object_name=object_name,
+                    skill=skill,
+                    mode=mode,
+                    label=label,
+                    number=i,
+                    teacher_style=styles[t],
+                    teacher_seed=1000 * int(seed) + t,
+                    kind="positive" if label == "positive" else kinds[i % len(kinds)],
+                    scenario_file=scenario_file,
+                    rate=rate,
+                    cloud_points=cloud_points,
+                    replay_dir=replay_dir,
+                    pcae_path=pcae_path,
+                )
+            )
+    return jobs
+
+
+def _runner(job: RecordJob):
+    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.perception.systems import LoadPcae
+    from lfd_drake.scenario import LoadScenario
+
+    key = (job.scenario_file, job.object_name, job.cloud_points, job.pcae_path)
+    if key not in _WORKER_RUNNERS:
+        scenario = LoadScenario(
+            filename=job.scenario_file, data="cameras: {camera: {rgb: false}}"
+        )
+        _WORKER_RUNNERS[key] = EpisodeRunner(
+            scenario,
+            include_cameras=True,
+            perception_object=job.object_name,
+            pcae=LoadPcae(job.pcae_path),
+            cloud_points=job.cloud_points,
+            camera_holds=False,
+            record_period=1.0 / 30.0,
+        )
+    return _WORKER_RUNNERS[key]
+
+
+def RecordOne(job: RecordJob):
+    """Simulates, perceives and labels one demonstration (re-drawn on mismatch).
+
+    Returns a :class:`lfd_drake.dataset.Demonstration`.
+    """
+    import torch
+
+    from lfd_drake.dataset import Demonstration
+    from lfd_drake.replay import DumpScenario
+    from lfd_drake.teachers import RecordDemonstration, Teacher
+
+    torch.set_num_threads(1)
+    runner = _runner(job)
+    teacher = Teacher(job.teacher_style, job.teacher_seed, mode=job.mode)
+
+    def sample_times(plan):
+        if job.mode == "keyframe":
+            return list(np.asarray(plan.keyframe_times) + KEYFRAME_SAMPLE_DELAY)
+        return list(plan.continuous_times(job.rate))
+
+    t0 = time.perf_counter()
+    demo = RecordDemonstration(
+        runner,
+        teacher,
+        job.object_name,
+        job.skill,
+        job.number,
+        kind=job.kind,
+        sample_times=sample_times,
+    )
+    frames = demo.frames
+    success = demo.outcome.success
+    label_agrees = success == (job.label == "positive")
+    if job.replay_dir and demo.trajectory is not None:
+        out = Path(job.replay_dir) / (
+            f"{job.object_name}_{job.skill}_{job.mode}_{job.demo_index:05d}.npz"
+        )
+        demo.trajectory.save(out, overwrite=True)
+    params = {
+        "plan": demo.plan.metadata(),
+        "path_params": dc.asdict(demo.plan.params),
+        "attempt": int(demo.attempt),
+        "rejected": list(demo.rejected),
+        "true_X_WO": demo.X_WO.GetAsMatrix4().tolist(),
+        "record_seconds": round(time.perf_counter() - t0, 2),
+    }
+    return Demonstration(
+        object=job.object_name,
+        skill=job.skill,
+        mode=job.mode,
+        label=job.label,
+        near_miss_kind="" if job.label == "positive" else job.kind,
+        teacher=job.teacher_style,
+        teacher_seed=job.teacher_seed,
+        demo_index=job.demo_index,
+        final_opening=float(demo.outcome.final_opening),
+        max_opening=float(demo.outcome.max_opening),
+        object_displacement=float(demo.outcome.displacement),
+        success=bool(success),
+        label_agrees=bool(label_agrees),
+        scenario_yaml=DumpScenario(runner.scenario),
+        params=json.loads(json.dumps(params)),
+        time=frames["time"],
+        q=frames["q"],
+        X_WE=frames["X_WE"],
+        X_WO=frames["X_WO"],
+        action=frames["action"],
+        features=frames["features"].astype(np.float32),
+        no_observation=frames["no_observation"].astype(bool),
+        cloud=frames["cloud"].astype(np.float32) if "cloud" in frames else None,
+        lid_angle_true=frames["lid_angle_true"],
+    )
+
+
+def RecordSet(
+    out_dir: str | Path,
+    jobs: list[RecordJob],
+    *,
+    n_jobs: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+    batch: int = 8,
+) -> dict:
+    """Records the jobs not yet in their set file; appends in batches (atomic).
+
+    Returns counts: ``recorded``, ``skipped`` (already there), ``failed`` (with
+    the reasons).
+    """
+    from joblib import Parallel, delayed
+
+    from lfd_drake.dataset import DemoSet
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    by_set: dict = {}
+    for job in jobs:
+        by_set.setdefault((job.object_name, job.skill, job.mode), []).append(job)
+    summary = {"recorded": 0, "skipped": 0, "failed": []}
+    for (obj, skill, mode), set_jobs in by_set.items():
+        demo_set = DemoSet.in_dir(out_dir, obj, skill, mode)
+        have = set(demo_set.existing_indices())
+        todo = [j for j in set_jobs if overwrite or j.demo_index not in have]
+        summary["skipped"] += len(set_jobs) - len(todo)
+        bar = tqdm(
+            total=len(todo), desc=f"record {obj} {skill} {mode}", disable=not progress
+        )
+        for start in range(0, len(todo), batch):
+            chunk = todo[start : start + batch]
+            results = Parallel(n_jobs=n_jobs)(delayed(_safe_record)(j) for j in chunk)
+            good = [r for r in results if not isinstance(r, str)]
+            summary["failed"] += [r for r in results if isinstance(r, str)]
+            if good:
+                demo_set.extend(good, overwrite=overwrite)
+            summary["recorded"] += len(good)
+            bar.update(len(chunk))
+        bar.close()
+    return summary
+
+
+def _safe_record(job: RecordJob):
+    try:
+        return RecordOne(job)
+    except Exception as e:  # noqa: BLE001 - reported per job, the rest go on
+        return f"{job.object_name} {job.skill} {job.mode} #{job.demo_index}: {e}"
+
+
+def record_main(args) -> int:
+    modes = args.mode.split(",")
+    objects = args.object.split(",")
+    skills = args.skill.split(",")
+    jobs = []
+    for obj in objects:
+        for skill in skills:
+            for mode in modes:
+                jobs += MakeJobs(
+                    obj,
+                    skill,
+                    mode,
+                    args.positives,
+                    args.near_misses,
+                    args.teachers,
+                    args.seed,
+                    rate=args.rate,
+                    cloud_points=args.cloud_points,
+                    replay_dir=str(Path(args.out) / "replays")
+                    if args.replays
+                    else None,
+                    pcae_path=args.pcae,
+                )
+    t = time.time()
+    summary = RecordSet(args.out, jobs, n_jobs=args.jobs, overwrite=args.overwrite)
+    summary["seconds"] = round(time.time() - t, 1)
+    print(json.dumps(summary, indent=2))
+    return 1 if summary["failed"] else 0
