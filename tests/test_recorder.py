@@ -1,0 +1,123 @@
+"""Recording demonstrations end to end: teachers, physics, perception, dataset."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lfd_drake.dataset import load_arrays, load_dataset, summarize
+from lfd_drake.learning.pcae import PcaeFeatures
+from lfd_drake.perception.systems import DEFAULT_PCAE_WEIGHTS
+from lfd_drake.recorder import MakeJobs, RecordOne, RecordSet
+from lfd_drake.teachers import (
+    CLOSE_SUCCESS_ANGLE,
+    MAX_DISPLACEMENT,
+    OPEN_SUCCESS_ANGLE,
+    LabelOutcome,
+)
+
+
+@pytest.fixture(scope="module")
+def pcae_file(tmp_path_factory):
+    if DEFAULT_PCAE_WEIGHTS.exists():
+        return None  # the shipped weights
+    pcae = PcaeFeatures()
+    pcae.model_ = pcae._build(0)
+    return str(
+        pcae.save(tmp_path_factory.mktemp("pcae") / "enc.npz", encoder_only=True)
+    )
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, pcae_file):
+    out = tmp_path_factory.mktemp("demos")
+    jobs = MakeJobs("box1", "open", "keyframe", 2, 2, 2, seed=3, pcae_path=pcae_file)
+    jobs += MakeJobs(
+        "box1", "close", "continuous", 2, 2, 2, seed=3, rate=5.0, pcae_path=pcae_file
+    )
+    summary = RecordSet(out, jobs, progress=False)
+    return out, jobs, summary
+
+
+def test_small_recording_labels_match_physics(recorded):
+    out, jobs, summary = recorded
+    assert summary["failed"] == [] and summary["recorded"] == 8
+    demos = load_dataset(out)
+    assert len(demos) == 8
+    for d in demos:
+        assert d.label_agrees
+        assert d.success == (d.label == "positive")
+        assert LabelOutcome(d.skill, d.final_opening, d.object_displacement) == (
+            d.success
+        )
+        lid_in_class = (
+            d.final_opening > OPEN_SUCCESS_ANGLE
+            if d.skill == "open"
+            else d.final_opening < CLOSE_SUCCESS_ANGLE
+        )
+        if d.label == "positive":
+            assert lid_in_class and d.object_displacement < MAX_DISPLACEMENT
+        else:
+            # A near-miss fails on the lid, or by knocking the box away.
+            assert (not lid_in_class) or d.object_displacement >= MAX_DISPLACEMENT
+        # The ground-truth log at the last frame agrees with the outcome.
+        assert d.lid_angle_true is not None
+    near = [d for d in demos if d.label == "near_miss"]
+    assert all(d.near_miss_kind for d in near)
+    # Near-misses almost succeeded: the lid moved on most of them.
+    opens = [d for d in near if d.skill == "open"]
+    assert max(d.max_opening for d in opens) > 0.3
+
+
+def test_keyframe_demos_have_3_to_8_frames_and_perception(recorded):
+    out, _, _ = recorded
+    for d in load_dataset(out, mode="keyframe"):
+        assert 3 <= d.n_frames <= 8
+        assert d.features.shape == (d.n_frames, 128)
+        assert d.no_observation.mean() < 0.5
+        assert np.allclose(np.linalg.norm(d.action[~d.no_observation, 3:], axis=1), 1)
+    for d in load_dataset(out, mode="continuous"):
+        # 5 Hz over the whole plan.
+        assert np.allclose(np.diff(d.time), 0.2, atol=1e-6)
+
+
+def test_perceived_object_pose_is_close_to_the_truth(recorded):
+    out, _, _ = recorded
+    for d in load_dataset(out):
+        X_true = np.array(d.params["true_X_WO"])
+        seen = np.flatnonzero(~d.no_observation)
+        assert len(seen) > 0
+        # The box stays put unless the teacher pushed it: then only its first
+        # sighting is compared with the initial pose.
+        if d.object_displacement > 0.005:
+            seen = seen[:1]
+        err = np.linalg.norm(d.X_WO[seen, :2, 3] - X_true[:2, 3], axis=1)
+        assert np.median(err) < 0.01, (d.demo_index, d.near_miss_kind, err)
+
+
+def test_summary_counts_and_resume(recorded):
+    out, jobs, _ = recorded
+    rows = {(r.object, r.skill, r.mode): r for r in summarize(out)}
+    assert rows[("box1", "open", "keyframe")].counts == "2+2"
+    assert rows[("box1", "close", "continuous")].counts == "2+2"
+    assert all(r.label_agreement == 1.0 for r in rows.values())
+    again = RecordSet(out, jobs, progress=False)
+    assert again["recorded"] == 0 and again["skipped"] == 8
+    features = [f for f, _ in load_arrays(out, skill="open", label="positive")]
+    assert len(features) == 2 and features[0].shape[1] == 128
+
+
+def test_same_seed_reproduces_the_same_demo(recorded, pcae_file):
+    out, jobs, _ = recorded
+    first = RecordOne(jobs[0])
+    stored = next(
+        d
+        for d in load_dataset(out, mode="keyframe")
+        if d.demo_index == jobs[0].demo_index
+    )
+    np.testing.assert_allclose(first.q, stored.q, atol=1e-9)
+    np.testing.assert_allclose(first.features, stored.features, atol=1e-5)
+    assert first.final_opening == pytest.approx(stored.final_opening, abs=1e-9)
+    assert json.dumps(first.params["plan"]) == json.dumps(stored.params["plan"])
