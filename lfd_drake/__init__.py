@@ -10,3 +10,4 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 REPO_DIR = PACKAGE_DIR.parent
 MODELS_DIR = REPO_DIR / "models"
 DIAGRAMS_DIR = REPO_DIR / "diagrams"
+DATASETS_DIR = REPO_DIR / "datasets"

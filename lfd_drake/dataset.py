@@ -1255,6 +1255,117 @@ def summary_main(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def plot_lid_angles(
+    directory: str | os.PathLike[str],
+    object: str,
+    skill: str,
+    mode: str,
+    out: str | os.PathLike[str],
+    *,
+    success_angle: float | None = None,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Plots the ground-truth lid angle over time of one set, positives (solid)
+    against near-misses (dashed, by kind); writes a PNG atomically.
+
+    ``success_angle`` draws the skill's success threshold. Returns what was
+    plotted: counts, and per label the mean final angle [rad].
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists (pass overwrite to replace it)")
+    demos = [
+        d
+        for d in load_dataset(directory, object, skill, mode, clouds=False)
+        if d.lid_angle_true is not None
+    ]
+    if not demos:
+        raise ValueError(
+            f"{directory}: no demos of {object} {skill} {mode} with a "
+            "ground-truth lid angle"
+        )
+    kinds = sorted({d.near_miss_kind for d in demos if d.label == "near_miss"})
+    colors = {
+        k: plt.cm.Reds(0.45 + 0.5 * i / max(1, len(kinds))) for i, k in enumerate(kinds)
+    }
+    fig, ax = plt.subplots(figsize=(7, 4))
+    labelled: set[str] = set()
+    marker = "o" if mode == "keyframe" else None
+    for d in demos:
+        t = d.time - d.time[0]
+        if d.label == "positive":
+            name, style = "positive", dict(color="tab:blue", ls="-", alpha=0.7)
+        else:
+            name = f"near-miss: {d.near_miss_kind}"
+            style = dict(color=colors[d.near_miss_kind], ls="--", alpha=0.8)
+        ax.plot(
+            t,
+            d.lid_angle_true,
+            marker=marker,
+            ms=3,
+            lw=1.2,
+            label=None if name in labelled else name,
+            **style,
+        )
+        labelled.add(name)
+    if success_angle is not None:
+        ax.axhline(success_angle, color="k", lw=0.8, ls=":", label="success threshold")
+    ax.set_xlabel("time since the first frame [s]")
+    ax.set_ylabel("lid angle (ground truth) [rad]")
+    n_pos = sum(d.label == "positive" for d in demos)
+    ax.set_title(
+        f"{object} {skill} ({mode}): {n_pos} positives, "
+        f"{len(demos) - n_pos} near-misses"
+    )
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out)
+    final = {
+        label: float(np.mean([d.lid_angle_true[-1] for d in demos if d.label == label]))
+        for label in LABELS
+        if any(d.label == label for d in demos)
+    }
+    return {
+        "file": str(out),
+        "positives": n_pos,
+        "near_misses": len(demos) - n_pos,
+        "mean_final_angle": final,
+    }
+
+
+def plot_main(args: argparse.Namespace) -> int:
+    """``lfd-drake dataset plot DIR --object O --skill S --mode M --out PNG``."""
+    from lfd_drake.teachers import CLOSE_SUCCESS_ANGLE, OPEN_SUCCESS_ANGLE
+
+    threshold = OPEN_SUCCESS_ANGLE if args.skill == "open" else CLOSE_SUCCESS_ANGLE
+    result = plot_lid_angles(
+        args.dir,
+        args.object,
+        args.skill,
+        args.mode,
+        args.out,
+        success_angle=threshold,
+        overwrite=args.overwrite,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _build(args: argparse.Namespace) -> int:
+    from lfd_drake.dataset_spec import build_main
+
+    return build_main(args)
+
+
 def add_dataset_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Registers ``dataset summary DIR [--json]`` on the CLI's subparsers."""
     p = subparsers.add_parser("dataset", help="inspect the demonstration dataset")
@@ -1267,4 +1378,22 @@ def add_dataset_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--json", action="store_true", help='print {"sets": [...], "errors": [...]}'
     )
     s.set_defaults(func=summary_main)
+    b = dsub.add_parser(
+        "build", help="record every set of a dataset definition (resumes)"
+    )
+    b.add_argument("spec", metavar="SPEC", help="e.g. datasets/standard.yaml")
+    b.add_argument("--out", required=True, help="dataset directory")
+    b.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    b.add_argument("--replays", action="store_true", help="save Meshcat replays")
+    b.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
+    b.add_argument("--overwrite", action="store_true", help="re-record existing demos")
+    b.set_defaults(func=_build)
+    pl = dsub.add_parser("plot", help="lid angle over time of one set (PNG)")
+    pl.add_argument("dir", metavar="DIR")
+    pl.add_argument("--object", required=True)
+    pl.add_argument("--skill", required=True, choices=("open", "close"))
+    pl.add_argument("--mode", required=True, choices=MODES)
+    pl.add_argument("--out", required=True, help="PNG file")
+    pl.add_argument("--overwrite", action="store_true")
+    pl.set_defaults(func=plot_main)
     return p

@@ -121,3 +121,84 @@ def test_same_seed_reproduces_the_same_demo(recorded, pcae_file):
     np.testing.assert_allclose(first.features, stored.features, atol=1e-5)
     assert first.final_opening == pytest.approx(stored.final_opening, abs=1e-9)
     assert json.dumps(first.params["plan"]) == json.dumps(stored.params["plan"])
+
+
+def test_lid_angle_plot_separates_positives_from_near_misses(recorded, tmp_path):
+    from lfd_drake.dataset import plot_lid_angles
+
+    out, _, _ = recorded
+    png = tmp_path / "lid.png"
+    result = plot_lid_angles(
+        out, "box1", "close", "continuous", png, success_angle=CLOSE_SUCCESS_ANGLE
+    )
+    assert png.stat().st_size > 10_000
+    assert result["positives"] == 2 and result["near_misses"] == 2
+    assert result["mean_final_angle"]["positive"] < CLOSE_SUCCESS_ANGLE
+    with pytest.raises(FileExistsError, match="lid.png"):
+        plot_lid_angles(out, "box1", "close", "continuous", png)
+    with pytest.raises(ValueError, match="no demos of box2"):
+        plot_lid_angles(out, "box2", "close", "continuous", tmp_path / "x.png")
+
+
+def test_dataset_spec_errors_name_the_file_and_field(tmp_path):
+    from lfd_drake.dataset_spec import LoadDatasetSpec
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sets:\n- {object: box1, skill: pour, mode: keyframe}\n")
+    with pytest.raises(ValueError, match=r"bad.yaml: sets\[0\].skill"):
+        LoadDatasetSpec(bad)
+    bad.write_text("sets:\n- {object: box1, skill: open, mode: keyframe, extra: 1}\n")
+    with pytest.raises(ValueError, match="bad.yaml.*extra"):
+        LoadDatasetSpec(bad)
+    bad.write_text("sets:\n- {object: box9, skill: open, mode: keyframe}\n")
+    with pytest.raises(ValueError, match="box9.scenario.yaml not found"):
+        LoadDatasetSpec(bad)
+
+
+def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
+    from lfd_drake import DATASETS_DIR
+    from lfd_drake.dataset_spec import JobsFromSpec, LoadDatasetSpec
+
+    spec = LoadDatasetSpec(DATASETS_DIR / "standard.yaml")
+    counts = {
+        (s.object, s.skill, s.mode): (s.positives, s.near_misses) for s in spec.sets
+    }
+    for obj in ("box1", "box2"):
+        for skill in ("open", "close"):
+            assert counts[(obj, skill, "keyframe")] == (40, 40)
+    assert counts[("box1", "open", "continuous")] == (50, 50)
+    assert counts[("box2", "close", "continuous")] == (30, 30)
+    jobs = JobsFromSpec(spec)
+    assert len(jobs) == 4 * 80 + 2 * 100 + 2 * 60
+    assert len({(j.object_name, j.skill, j.mode, j.demo_index) for j in jobs}) == len(
+        jobs
+    )
+    assert len(JobsFromSpec(LoadDatasetSpec(DATASETS_DIR / "small.yaml"))) == 64
+
+
+def test_dataset_build_records_resumes_and_keeps_its_definition(tmp_path, pcae_file):
+    from lfd_drake.cli import main
+
+    spec = tmp_path / "tiny.yaml"
+    spec.write_text(
+        "seed: 5\nsets:\n"
+        "- {object: box2, skill: open, mode: keyframe, positives: 1, near_misses: 1}\n"
+    )
+    out = tmp_path / "data"
+    pcae = ["--pcae", pcae_file] if pcae_file else []
+    assert main(["dataset", "build", str(spec), "--out", str(out), *pcae]) == 0
+    (row,) = summarize(out)
+    assert (row.object, row.skill, row.mode, row.counts) == (
+        "box2",
+        "open",
+        "keyframe",
+        "1+1",
+    )
+    assert row.label_agreement == 1.0
+    assert (out / "dataset.yaml").read_text() == spec.read_text()
+    # Re-running resumes without re-recording; another definition is refused.
+    assert main(["dataset", "build", str(spec), "--out", str(out), *pcae]) == 0
+    assert len(load_dataset(out)) == 2
+    other = tmp_path / "other.yaml"
+    other.write_text(spec.read_text().replace("seed: 5", "seed: 6"))
+    assert main(["dataset", "build", str(other), "--out", str(out), *pcae]) == 2
