@@ -1324,11 +1324,11 @@ def plot_lid_angles(
     )
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    from lfd_drake.fileio import atomic_open
+
+    with atomic_open(out) as f:
+        fig.savefig(f, format="png", dpi=100)
     plt.close(fig)
-    tmp.replace(out)
     final = {
         label: float(np.mean([d.lid_angle_true[-1] for d in demos if d.label == label]))
         for label in LABELS

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.fileio import atomic_write_text
 from lfd_drake.recorder import MakeJobs, RecordJob, RecordSet
 
 
@@ -133,9 +134,7 @@ def build_main(args) -> int:
             f"{stored} holds a different dataset definition than {args.spec}; "
             "use another --out (or --overwrite to re-record)"
         )
-    tmp = stored.with_suffix(".yaml.tmp")
-    tmp.write_text(text)
-    tmp.replace(stored)
+    atomic_write_text(stored, text)
     jobs = JobsFromSpec(
         spec,
         replay_dir=str(out / "replays") if args.replays else None,

@@ -23,8 +23,6 @@ import contextlib
 import dataclasses as dc
 import io
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -35,29 +33,11 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
+from lfd_drake.fileio import atomic_write_bytes  # noqa: F401 (re-exported)
 from lfd_drake.scenario import DumpScenario, LoadScenario, Scenario
 
 #: Format version written into every trajectory file.
 TRAJECTORY_FORMAT = 1
-
-
-def atomic_write_bytes(path: Path, data: bytes, *, overwrite: bool = False) -> None:
-    """Writes ``data`` to ``path`` through a temporary file and a rename.
-
-    Refuses to replace an existing file unless ``overwrite``.
-    """
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def AddTrajectoryLogger(

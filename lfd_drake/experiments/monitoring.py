@@ -72,7 +72,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 import traceback
 import warnings
@@ -82,6 +81,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from lfd_drake.fileio import atomic_write_bytes, atomic_write_text
 
 __all__ = [
     "ABLATION_LABELS",
@@ -616,25 +617,6 @@ def _run_job(
 # --------------------------------------------------------------------------- files
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write_bytes(path, text.encode("utf-8"))
-
-
 def _parse_lines(path: Path) -> tuple[list[dict[str, Any]], bool]:
     """Complete, parseable JSON-object lines of ``path``; and whether anything else
     (a torn last line, garbage) was found."""
@@ -674,7 +656,7 @@ def _dumps(rec: dict[str, Any]) -> str:
 
 
 def _rewrite_lines(path: Path, recs: Sequence[dict[str, Any]]) -> None:
-    _atomic_write_text(path, "".join(_dumps(r) + "\n" for r in recs))
+    atomic_write_text(path, "".join(_dumps(r) + "\n" for r in recs))
 
 
 def _append_line(path: Path, rec: dict[str, Any]) -> None:
@@ -883,7 +865,7 @@ def _save_figure(fig: Any, path: Path) -> None:
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    _atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _method_colors(methods: Sequence[str]) -> dict[str, Any]:
@@ -1278,11 +1260,11 @@ def run_monitoring(
             "seconds": time.perf_counter() - t_start,
         }
         summary = _json_safe(summary)
-        _atomic_write_text(
+        atomic_write_text(
             out_dir / SUMMARY_FILE,
             json.dumps(summary, indent=2, allow_nan=False) + "\n",
         )
-        _atomic_write_text(out_dir / TABLE_FILE, format_tables(summary))
+        atomic_write_text(out_dir / TABLE_FILE, format_tables(summary))
     return summary
 
 

@@ -11,11 +11,9 @@ upstream.
 
 from __future__ import annotations
 
-import contextlib
 import inspect
 import os
 import pickle
-import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from lfd_drake.fileio import atomic_open
 from lfd_drake.learning.representation import (
     ThesisModel,
     ThesisModelConfig,
@@ -60,18 +59,8 @@ def _stack_frames(demos: Sequence[Any]) -> np.ndarray:
 
 
 def _atomic_pickle(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path) as f:
+        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class _FrameRepresentation:

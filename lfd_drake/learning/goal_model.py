@@ -22,7 +22,6 @@ import contextlib
 import logging
 import os
 import pickle
-import tempfile
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,6 +32,8 @@ import numpy as np
 from hmmlearn.hmm import GaussianHMM
 from scipy.special import logsumexp
 from threadpoolctl import threadpool_limits
+
+from lfd_drake.fileio import atomic_open
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -152,18 +153,8 @@ def _as_seq(z: Any, n_features: int | None = None) -> np.ndarray:
 
 
 def _atomic_pickle(obj: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path) as f:
+        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class FlooredGaussianHMM(GaussianHMM):

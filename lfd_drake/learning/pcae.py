@@ -29,16 +29,16 @@ encoder, which is all that feature extraction needs (what ships).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
+
+from lfd_drake.fileio import atomic_open
 
 __all__ = [
     "DEFAULT_DECODER_HIDDEN",
@@ -185,18 +185,8 @@ class PointCloudAutoencoder(nn.Module):
 
 # ---------------------------------------------------------------------- weight files
 def _atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path) as f:
+        np.savez(f, **arrays)
 
 
 def read_header(path: str | os.PathLike) -> dict:

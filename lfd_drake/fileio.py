@@ -1,0 +1,67 @@
+"""Atomic file writes: the one place where lfd_drake writes a file safely.
+
+Everything the project saves (datasets aside, see :mod:`lfd_drake.dataset`) goes
+through :func:`atomic_open`: the data is written to a temporary file in the target's
+directory, flushed and fsync'ed, given the permissions a plain ``open`` would give
+(``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and
+renamed over the target. A crash leaves either the old file or the new one, never a
+truncated one. An existing file is replaced only when ``overwrite`` is true.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | os.PathLike[str], *, overwrite: bool = True
+) -> Iterator[IO[bytes]]:
+    """Opens a temporary binary file that replaces ``path`` when the block exits
+    without an exception (and is removed when it raises).
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is false.
+    """
+    path = Path(path)
+    if not overwrite and path.exists():
+        raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_bytes(
+    path: str | os.PathLike[str], data: bytes, *, overwrite: bool = True
+) -> None:
+    """Writes ``data`` to ``path`` atomically (see :func:`atomic_open`)."""
+    with atomic_open(path, overwrite=overwrite) as f:
+        f.write(data)
+
+
+def atomic_write_text(
+    path: str | os.PathLike[str], text: str, *, overwrite: bool = True
+) -> None:
+    """Writes UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_open`)."""
+    atomic_write_bytes(path, text.encode("utf-8"), overwrite=overwrite)
