@@ -76,11 +76,10 @@ def test_open_box_scenario_runs_end_to_end(tmp_path, skill):
     r = subprocess.run(
         [
             sys.executable,
-            str(REPO_DIR / "scenarios" / "open_box.py"),
+            str(REPO_DIR / "scenarios" / f"{skill}_box.py"),
+            "--scripted",
             "--out",
             str(tmp_path),
-            "--skill",
-            skill,
             "--scenario",
             str(DIAGRAMS_DIR / "box1.scenario.yaml"),
         ],

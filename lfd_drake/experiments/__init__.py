@@ -18,12 +18,14 @@ from collections.abc import Callable
 from typing import Any
 
 from lfd_drake.experiments.monitoring import register_monitoring
+from lfd_drake.experiments.rl import register_rl
 
 __all__ = ["EXPERIMENT_REGISTRARS", "add_experiment_parser"]
 
 #: Functions ``register(experiment_subparsers)``, one per experiment sub-command.
 EXPERIMENT_REGISTRARS: list[Callable[[Any], argparse.ArgumentParser]] = [
     register_monitoring,
+    register_rl,
 ]
 
 

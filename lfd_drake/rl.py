@@ -1,0 +1,1097 @@
+"""Policy improvement in Drake with the learned reward (thesis chapter 7).
+
+One diagram is built once and serves a whole policy search::
+
+    trajectory source (DMP or keyframe HMM) -> station (panda.X_WE_desired)
+    station cameras -> perception chain -> LatentEncoder -> HmmMonitor / HmmReward
+
+:class:`RolloutDiagram` runs one execution in a fresh context of it with Drake's
+``Simulator``: the object is placed from the scenario's seeded distribution, the
+robot *perceives* it (the perception chain's ``X_WO`` at ``t = 0``, with the robot
+at home), the action model's path (in the object frame ``O``, the frame of the
+demonstrations' actions) is mapped through that perceived pose, the robot is put at
+rest at an IK solution of the path's first pose, and the simulation runs to the
+path's end plus ``settle`` seconds.
+
+Reward and verdict come only from what the robot perceives:
+
+* ``continuous`` mode: the frames are the camera's 10 Hz ticks, processed online by
+  :class:`~lfd_drake.learning_systems.HmmReward` (forward-filtered POMRP reward;
+  the return is its ``episode_return`` at the end) and
+  :class:`~lfd_drake.learning_systems.HmmMonitor` (verdict: ``Verdict``, the goal
+  model's batch rule on the observed latents).
+* ``keyframe`` mode: the goal model was learned on the perception at the teacher's
+  keyframes, so the frames are the perception at the generated keyframes' times
+  (plus :data:`~lfd_drake.recorder.KEYFRAME_SAMPLE_DELAY`, as the recorder samples
+  them); the cameras render on demand, the latents are read from the
+  :class:`~lfd_drake.learning_systems.LatentEncoder` at those times and the POMRP
+  return is :func:`~lfd_drake.learning.reward.episode_return` of
+  :func:`~lfd_drake.learning.reward.forward_beliefs` on them (the same computation
+  as ``HmmReward``, which samples periodically).
+
+The ground truth (``{object}.lid_angle``, ``{object}.ground_truth_X_WO``) is read
+only after the run, to report success (:func:`~lfd_drake.teachers.LabelOutcome`)
+and the monitor's accuracy; nothing that learns sees it.
+
+:func:`RunPolicySearch` is the thesis's schedule: a greedy (mean-parameter)
+execution before the first episode and after each episode, ``n_episodes`` (5)
+episodes of ``n_rollouts`` (6) rollouts, PI2-ES-Cov
+(:class:`~lfd_drake.learning.policy_search.PI2ESCov`) over the DMP weights
+(continuous) or the keyframe HMM's emission means (keyframe). After each episode its
+state (search state with its Generator, every execution's record) is written
+atomically to ``OUT/rl_state.json``; a re-run resumes from there and continues
+bit-identically. Greedy executions (and with ``save_rollouts`` every rollout) are
+saved as :class:`~lfd_drake.replay.TrajectoryLog` files under ``OUT/replays``
+(``lfd-drake replay --list OUT``) with a Meshcat HTML page each.
+
+The action models come from demonstrations (:func:`FitActionModel`); the front-door
+scenarios fit them to demonstrations of a deliberately imperfect teacher
+(:func:`ImperfectTeacherStyle`: a real teacher style whose sweep stops just short
+of tipping the lid over), recorded by :func:`RecordActionDemos`.
+
+Seeding: execution ``k`` of episode ``e`` draws its object pose from
+``default_rng([seed, 1 + e, k])``; greedy execution ``j`` of every checkpoint from
+``default_rng([seed, 0, j])`` (the same poses at every checkpoint, so the greedy
+curve compares policies, not poses); the search's own Generator is seeded with
+``seed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import Context, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from lfd_drake.fileio import atomic_write_text
+from lfd_drake.learning.dmp import PoseDmp, default_n_bases
+from lfd_drake.learning.dmp import demo_params as dmp_demo_params
+from lfd_drake.learning.policy_search import (
+    PI2ESCov,
+    PI2ESCovConfig,
+    _from_json,
+    _to_json,
+)
+from lfd_drake.learning.reward import episode_return, forward_beliefs, step_rewards
+from lfd_drake.learning_systems import (
+    DEFAULT_PERIOD,
+    SAMPLE_DELAY,
+    AddGoalMonitor,
+    DmpTrajectorySource,
+    KeyframeTrajectorySource,
+    LatentEncoder,
+)
+from lfd_drake.replay import AddTrajectoryLogger, TrajectoryLog
+from lfd_drake.scenario import Scenario
+from lfd_drake.systems import PoseTrajectorySource
+
+__all__ = [
+    "IMPERFECT_SWEEP_TO",
+    "ActionDemo",
+    "ActionModel",
+    "RlConfig",
+    "RolloutDiagram",
+    "RolloutResult",
+    "FitActionModel",
+    "ImperfectTeacherStyle",
+    "LoadActionDemos",
+    "RecordActionDemos",
+    "RunPolicySearch",
+    "SaveActionDemos",
+    "start_opening",
+]
+
+#: Where the imperfect teacher's sweep ends [rad of lid angle], per skill: open
+#: stops short of vertical (about 1.53 rad; the lid falls back), close does not
+#: push the open lid back past vertical (it falls open again). The scripted
+#: reference sweeps to 1.8 (open) and 1.2 (close).
+IMPERFECT_SWEEP_TO: dict[str, tuple[float, float]] = {
+    "open": (1.42, 1.50),
+    "close": (1.56, 1.64),
+}
+#: Version of ``rl_state.json``.
+STATE_VERSION = 1
+STATE_FILE = "rl_state.json"
+
+
+def start_opening(object_name: str, skill: str) -> float:
+    """The lid angle an execution of ``skill`` starts from (closed / fully open)."""
+    from lfd_drake.scripted import OBJECT_GEOMETRY
+
+    if skill not in ("open", "close"):
+        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+    return 0.0 if skill == "open" else float(OBJECT_GEOMETRY[object_name].max_angle)
+
+
+# --------------------------------------------------------------------------- demos
+
+
+@dc.dataclass
+class ActionDemo:
+    """The action part of one demonstration: what an action model is fitted to.
+
+    ``time`` (T,) from the first observed frame, ``actions`` (T, 7) the
+    end-effector pose in the perceived object frame ``X_OE`` (xyz + quaternion
+    wxyz), observed frames only. ``success`` / ``final_opening`` are the physics'
+    label (ground truth, reported only).
+    """
+
+    time: np.ndarray
+    actions: np.ndarray
+    success: bool = False
+    final_opening: float = float("nan")
+    teacher: str = ""
+    #: (T, F) perceptual features of the same frames (when recorded here).
+    features: np.ndarray | None = None
+
+
+def ActionDemosFromDataset(demos: list[Any]) -> list[ActionDemo]:
+    """:class:`ActionDemo` s of :class:`lfd_drake.dataset.Demonstration` s."""
+    out = []
+    for d in demos:
+        mask = np.asarray(d.valid_mask, dtype=bool)
+        t = np.asarray(d.time, dtype=np.float64)[mask]
+        out.append(
+            ActionDemo(
+                time=t - t[0],
+                actions=np.asarray(d.actions_valid(), dtype=np.float64),
+                success=bool(d.success),
+                final_opening=float(d.final_opening),
+                teacher=str(d.teacher),
+            )
+        )
+    return out
+
+
+def ImperfectTeacherStyle(skill: str, base: str = "quick") -> Any:
+    """A teacher style whose sweep ends just short of success (see
+    :data:`IMPERFECT_SWEEP_TO`): ``base``'s habits otherwise."""
+    from lfd_drake.teachers import TEACHER_STYLES
+
+    s = TEACHER_STYLES[base]
+    lo_hi = IMPERFECT_SWEEP_TO[skill]
+    field = "sweep_to_open" if skill == "open" else "sweep_to_close"
+    return dc.replace(
+        s,
+        name=f"{base}_short",
+        description=f"{s.description}; stops the {skill} sweep at {lo_hi} rad",
+        # A steady hand at the lip (the scripted contact), so the sweep's end is
+        # what goes wrong, not the contact.
+        pitch_deg=(23.0, 27.0),
+        press=(0.005, 0.007),
+        lateral=(-0.005, 0.005),
+        along_open=(0.98, 1.0),
+        along_close=(0.7, 0.8),
+        **{field: lo_hi},
+    )
+
+
+def RecordActionDemos(
+    scenario: Scenario,
+    object_name: str,
+    skill: str,
+    mode: str,
+    n: int,
+    seed: int,
+    *,
+    style: Any = None,
+    pcae: Any = None,
+    rate: float = 10.0,
+    progress: bool = True,
+) -> list[ActionDemo]:
+    """Records ``n`` demonstrations of ``style`` (default the imperfect teacher)
+    with perception in the loop, as :mod:`lfd_drake.recorder` does, but keeps
+    every one whatever its outcome (an imperfect teacher's demos may fail).
+
+    Keyframe mode samples at the keyframes, continuous mode at ``rate`` Hz; only
+    the actions (``X_OE`` in the perceived object frame) are kept.
+    """
+    from tqdm import tqdm
+
+    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.recorder import KEYFRAME_SAMPLE_DELAY
+    from lfd_drake.teachers import OutcomeOf, Teacher
+
+    style = ImperfectTeacherStyle(skill) if style is None else style
+    runner = EpisodeRunner(
+        scenario,
+        include_cameras=True,
+        perception_object=object_name,
+        pcae=pcae,
+        camera_holds=False,
+        record_period=None,
+    )
+    teacher = Teacher(style, int(seed), mode=mode)
+    out = []
+    for i in tqdm(range(int(n)), desc=f"record {style.name}", disable=not progress):
+        plan = teacher.Plan(object_name, skill, i)
+        world = teacher.Rng(object_name, skill, i, 0, "world")
+        X_WO = runner.Reset(world, {object_name: start_opening(object_name, skill)})
+        if mode == "keyframe":
+            times = list(np.asarray(plan.keyframe_times) + KEYFRAME_SAMPLE_DELAY)
+        else:
+            times = list(plan.continuous_times(rate))
+        result = runner.Run(
+            list(plan.path_times),
+            plan.path_W(X_WO[object_name]),
+            X_WO=X_WO,
+            sample_times=times,
+        )
+        f = result.frames
+        valid = ~np.asarray(f["no_observation"], dtype=bool)
+        if valid.sum() < 2:
+            warnings.warn(
+                f"imperfect demo {i}: fewer than 2 observed frames, skipped",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            continue
+        t = np.asarray(f["time"], dtype=np.float64)[valid]
+        outcome = OutcomeOf(result, object_name, skill)
+        out.append(
+            ActionDemo(
+                time=t - t[0],
+                actions=np.asarray(f["action"], dtype=np.float64)[valid],
+                success=bool(outcome.success),
+                final_opening=float(outcome.final_opening),
+                teacher=style.name,
+                features=np.asarray(f["features"], dtype=np.float32)[valid],
+            )
+        )
+    return out
+
+
+def SaveActionDemos(
+    path: str | Path, demos: list[ActionDemo], *, overwrite: bool = False
+) -> Path:
+    """Writes the demos as one JSON file (atomically; not a ``.npz``, so that
+    ``lfd-drake replay --list`` does not take it for a trajectory)."""
+    rows = [
+        {
+            "time": d.time.tolist(),
+            "actions": d.actions.tolist(),
+            "success": bool(d.success),
+            "final_opening": float(d.final_opening),
+            "teacher": d.teacher,
+        }
+        for d in demos
+    ]
+    atomic_write_text(Path(path), json.dumps(rows), overwrite=overwrite)
+    return Path(path)
+
+
+def LoadActionDemos(path: str | Path) -> list[ActionDemo]:
+    """Reads a file written by :func:`SaveActionDemos`."""
+    rows = json.loads(Path(path).read_text())
+    return [
+        ActionDemo(
+            time=np.asarray(r["time"], dtype=np.float64),
+            actions=np.asarray(r["actions"], dtype=np.float64),
+            success=bool(r["success"]),
+            final_opening=float(r["final_opening"]),
+            teacher=str(r["teacher"]),
+        )
+        for r in rows
+    ]
+
+
+# --------------------------------------------------------------------------- models
+
+
+def _mean_pose(poses: np.ndarray) -> np.ndarray:
+    """Mean of (N, 7) poses: mean position, sign-aligned normalised mean quaternion."""
+    P = np.asarray(poses, dtype=np.float64)
+    q = P[:, 3:] / np.linalg.norm(P[:, 3:], axis=1, keepdims=True)
+    q = np.where((q @ q[0])[:, None] < 0, -q, q)
+    m = q.mean(axis=0)
+    return np.r_[P[:, :3].mean(axis=0), m / np.linalg.norm(m)]
+
+
+@dc.dataclass
+class ActionModel:
+    """A fitted action model and what a policy search needs from it.
+
+    ``mode`` ``"continuous"``: ``model`` a :class:`~lfd_drake.learning.dmp.PoseDmp`
+    with the demos' mean weights, ``start_pose_O`` / ``goal_pose_O`` the demos'
+    mean start and goal, ``duration`` their mean length; ``demo_params`` the
+    weights fitted to each demo (their covariance initialises the exploration).
+    ``"keyframe"``: ``model`` a
+    :class:`~lfd_drake.learning.keyframe_model.KeyframeActionModel` whose emission
+    means are the parameters and whose emission variances the exploration.
+    """
+
+    mode: str
+    model: Any
+    duration: float
+    start_pose_O: np.ndarray | None = None
+    goal_pose_O: np.ndarray | None = None
+    demo_params: np.ndarray | None = None
+
+    def initial_params(self) -> np.ndarray:
+        """The parameters the search starts from (n_bases or n_states, n_dims)."""
+        return np.asarray(self.model.get_params(), dtype=np.float64).copy()
+
+    def exploration_covariances(self, scale: float = 1.0) -> np.ndarray:
+        """Initial exploration covariances (n_bases, n_dims, n_dims)."""
+        from lfd_drake.learning.policy_search import covariances_from_samples
+
+        if self.mode == "keyframe":
+            return scale * np.asarray(self.model.exploration_covariances())
+        return covariances_from_samples(self.demo_params, scale=scale)
+
+    def MakeSearch(
+        self, config: PI2ESCovConfig | None = None, seed: int = 0, scale: float = 1.0
+    ) -> PI2ESCov:
+        """A :class:`PI2ESCov` from the initial parameters and covariances."""
+        return PI2ESCov(
+            self.initial_params(), self.exploration_covariances(scale), config, seed
+        )
+
+
+def FitActionModel(
+    demos: list[ActionDemo],
+    mode: str,
+    skill: str,
+    *,
+    n_bases: int | None = None,
+    n_states: int | None = None,
+    seed: int = 0,
+) -> ActionModel:
+    """Fits a DMP (continuous; ``n_bases`` default 20 open / 10 close, the thesis)
+    or a keyframe HMM (keyframe) to the demos' actions ``X_OE``."""
+    if not demos:
+        raise ValueError("no demonstrations to fit an action model to")
+    if mode == "continuous":
+        n_bases = default_n_bases(skill) if n_bases is None else int(n_bases)
+        pairs = [(d.time, d.actions) for d in demos]
+        params = dmp_demo_params(pairs, n_bases)
+        dmp = PoseDmp(n_bases).fit(*pairs[0])
+        dmp.set_params(params.mean(axis=0))
+        return ActionModel(
+            mode=mode,
+            model=dmp,
+            duration=float(np.mean([d.time[-1] for d in demos])),
+            start_pose_O=_mean_pose(np.array([d.actions[0] for d in demos])),
+            goal_pose_O=_mean_pose(np.array([d.actions[-1] for d in demos])),
+            demo_params=params,
+        )
+    if mode == "keyframe":
+        from lfd_drake.learning.keyframe_model import KeyframeActionModel
+
+        model = KeyframeActionModel(n_states=n_states, seed=seed).fit(
+            [d.actions for d in demos], [d.time for d in demos]
+        )
+        traj = model.generate("most_likely")
+        return ActionModel(mode=mode, model=model, duration=float(traj.t[-1]))
+    raise ValueError(f"mode must be 'continuous' or 'keyframe', got {mode!r}")
+
+
+# --------------------------------------------------------------------------- rollouts
+
+
+@dc.dataclass
+class RolloutResult:
+    """One execution. ``ret`` (the learned POMRP return) and the monitor's
+    verdict are from perception only; ``success``, ``final_opening`` and
+    ``displacement`` are ground truth, for evaluation only."""
+
+    ret: float
+    monitor_success: bool
+    monitor_score: float
+    monitor_reason: str
+    success: bool
+    final_opening: float
+    displacement: float
+    max_opening: float
+    min_opening: float
+    n_frames: int
+    n_observed: int
+    perceived: bool
+    X_WO_perceived: np.ndarray
+    sim_seconds: float
+    wall_seconds: float
+    #: With ``record_frames``: ``time`` (F,), ``latent`` (F, d), ``valid`` (F,),
+    #: ``rewards`` (F,) (the offline per-step rewards on those frames).
+    frames: dict | None = None
+    trajectory: TrajectoryLog | None = None
+    #: The lid angle over time (ground truth, for plots): ``(times, angles)``.
+    lid_trace: tuple[np.ndarray, np.ndarray] | None = None
+
+    def record(self) -> dict:
+        """JSON-able summary (no arrays)."""
+        return {
+            "return": float(self.ret),
+            "monitor_success": bool(self.monitor_success),
+            "monitor_score": float(self.monitor_score)
+            if np.isfinite(self.monitor_score)
+            else None,
+            "monitor_reason": self.monitor_reason,
+            "success": bool(self.success),
+            "monitor_correct": bool(self.monitor_success == self.success),
+            "final_opening": float(self.final_opening),
+            "displacement": float(self.displacement),
+            "max_opening": float(self.max_opening),
+            "min_opening": float(self.min_opening),
+            "n_frames": int(self.n_frames),
+            "n_observed": int(self.n_observed),
+            "perceived": bool(self.perceived),
+            "sim_seconds": float(self.sim_seconds),
+            "wall_seconds": float(self.wall_seconds),
+        }
+
+
+class RolloutDiagram:
+    """Station + perception + goal monitor/reward + the action model's source,
+    built once; :meth:`Rollout` runs one execution in a fresh context.
+
+    Args:
+        scenario: the station's scenario (its cameras need depth and labels).
+        object_name, skill: what is manipulated and how.
+        action_model: a fitted :class:`ActionModel` (its mode picks the source
+            and the sampling, see the module docstring).
+        representation, goal_hmm, mrp_values: the learned goal model: anything
+            with ``transform``, a fitted :class:`~lfd_drake.learning.goal_model.GoalHMM`
+            and :class:`~lfd_drake.learning.reward.MrpValues` (or its values).
+        meshcat: show the executions live.
+        pcae: the PCAE encoder (default the shipped weights).
+        settle: seconds simulated after the path's end.
+        record_period: period of the replay logger (None: no replays).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        object_name: str,
+        skill: str,
+        action_model: ActionModel,
+        representation: Any,
+        goal_hmm: Any,
+        mrp_values: Any,
+        *,
+        meshcat: Any = None,
+        pcae: Any = None,
+        period: float = DEFAULT_PERIOD,
+        settle: float = 1.5,
+        record_period: float | None = 1.0 / 30.0,
+    ) -> None:
+        from lfd_drake.perception.systems import AddPerceptionChain
+        from lfd_drake.station import MakeControllerPlant, MakeStation
+
+        self.scenario = scenario
+        self.object_name = object_name
+        self.skill = skill
+        self.action_model = action_model
+        self.mode = action_model.mode
+        self.goal_hmm = goal_hmm
+        self.values = np.asarray(getattr(mrp_values, "values_", mrp_values), float)
+        self.period = float(period)
+        self.settle = float(settle)
+        self._start_opening = start_opening(object_name, skill)
+        continuous = self.mode == "continuous"
+        camera = scenario.cameras["camera"]
+        self.offset = float(getattr(camera, "capture_offset", 0.0)) + SAMPLE_DELAY
+
+        builder = DiagramBuilder()
+        self.station = builder.AddNamedSystem(
+            "station",
+            MakeStation(
+                scenario,
+                meshcat=meshcat,
+                include_cameras=True,
+                camera_holds=continuous,
+            ),
+        )
+        if continuous:
+            self.source = DmpTrajectorySource.AddToBuilder(
+                builder,
+                self.station,
+                action_model.model,
+                RigidTransform(),
+                action_model.duration,
+                action_model.start_pose_O,
+                action_model.goal_pose_O,
+            )
+        else:
+            self.source = KeyframeTrajectorySource.AddToBuilder(
+                builder, self.station, action_model.model, RigidTransform()
+            )
+        self.chain = AddPerceptionChain(
+            builder, self.station, scenario, object_name, pcae=pcae
+        )
+        if continuous:
+            goal = AddGoalMonitor(
+                builder,
+                self.chain.ports,
+                representation,
+                goal_hmm,
+                self.values,
+                self.period,
+                offset=self.offset,
+            )
+            self.encoder = goal["encoder"]
+            self.monitor = goal["monitor"]
+            self.reward = goal["reward_system"]
+        else:
+            self.encoder = builder.AddNamedSystem(
+                "goal.encoder",
+                LatentEncoder(
+                    representation,
+                    input_dim=self.chain.ports["features"].size(),
+                ),
+            )
+            builder.Connect(
+                self.chain.ports["features"], self.encoder.GetInputPort("features")
+            )
+            builder.Connect(
+                self.chain.ports["has_observation"],
+                self.encoder.GetInputPort("has_observation"),
+            )
+            self.monitor = self.reward = None
+        robot = scenario.robot.model_instance
+        builder.ExportInput(
+            self.station.GetInputPort(f"{robot}.gripper_width_desired"), "gripper"
+        )
+        builder.ExportInput(
+            self.station.GetInputPort(f"{robot}.use_robot_state"), "use_robot_state"
+        )
+        obj = next(o for o in scenario.objects if o.name == object_name)
+        self._signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+        self.logger = (
+            AddTrajectoryLogger(builder, self.station, record_period)
+            if record_period
+            else None
+        )
+        self._opening_logger = LogVectorOutput(
+            self.station.GetOutputPort(f"{object_name}.{self._signal}"), builder, 0.05
+        )
+        self.diagram = builder.Build()
+        self.diagram.set_name("rl_rollouts")
+        self.controller_plant = MakeControllerPlant(scenario)
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(scenario.simulator_config, self.simulator)
+
+    # ------------------------------------------------------------------ helpers
+    def _PerceiveObject(self, context: Context) -> tuple[RigidTransform, bool]:
+        """The perceived ``X_WO`` at ``t = 0`` (robot at home) and whether valid.
+
+        With sampled cameras (continuous mode) the image at ``t = 0`` exists only
+        after the first tick: a copy of the context is advanced just past it; the
+        rollout's own context is not touched.
+        """
+        pose = self.chain.pose
+        if self.mode == "continuous":
+            from lfd_drake.station import ResetRobot
+            from lfd_drake.systems import MakePosePath
+
+            look = context.Clone()
+            # Hold the robot where it is while it looks.
+            X_WE = ResetRobot(
+                self.station,
+                self.station.GetMyMutableContextFromRoot(look),
+                self.scenario,
+            )
+            # The plain PoseTrajectorySource setter: no rollout, just a hold.
+            PoseTrajectorySource.SetTrajectory(
+                self.source,
+                self.source.GetMyMutableContextFromRoot(look),
+                MakePosePath([0.0, 1.0], [X_WE, X_WE]),
+            )
+            sim = Simulator(self.diagram, look)
+            sim.Initialize()
+            sim.AdvanceTo(self.offset)
+            ctx = pose.GetMyContextFromRoot(look)
+        else:
+            ctx = pose.GetMyContextFromRoot(context)
+        valid = pose.GetOutputPort("pose_valid").Eval(ctx)[0] > 0.5
+        return RigidTransform(pose.GetOutputPort("X_WO").Eval(ctx)), bool(valid)
+
+    def _ReadLatent(self, context: Context) -> tuple[np.ndarray, bool]:
+        ctx = self.encoder.GetMyContextFromRoot(context)
+        z = np.array(self.encoder.GetOutputPort("latent").Eval(ctx))
+        ok = self.encoder.GetOutputPort("latent_valid").Eval(ctx)[0] > 0.5
+        return z, bool(ok)
+
+    def _GroundTruth(self, context: Context) -> tuple[float, np.ndarray]:
+        sc = self.station.GetMyContextFromRoot(context)
+        angle = float(
+            self.station.GetOutputPort(f"{self.object_name}.{self._signal}").Eval(sc)[0]
+        )
+        X = self.station.GetOutputPort(f"{self.object_name}.ground_truth_X_WO").Eval(sc)
+        return angle, np.array(X.translation())
+
+    # ------------------------------------------------------------------ rollout
+    def Rollout(
+        self,
+        theta: np.ndarray,
+        rng: np.random.Generator,
+        *,
+        record_frames: bool = False,
+        metadata: dict | None = None,
+    ) -> RolloutResult:
+        """One execution of parameters ``theta`` with the object drawn by ``rng``."""
+        from lfd_drake.recorder import KEYFRAME_SAMPLE_DELAY
+        from lfd_drake.station import (
+            RandomizeObjects,
+            ResetRobot,
+            SolveInverseKinematics,
+        )
+        from lfd_drake.teachers import LabelOutcome
+
+        wall = time.perf_counter()
+        context = self.diagram.CreateDefaultContext()
+        self.simulator.reset_context(context)
+        station_context = self.station.GetMyMutableContextFromRoot(context)
+        RandomizeObjects(
+            self.station,
+            station_context,
+            self.scenario,
+            rng,
+            {self.object_name: self._start_opening},
+        )
+        self.diagram.GetInputPort("gripper").FixValue(
+            context, [self.scenario.robot.initial_gripper_width]
+        )
+        self.diagram.GetInputPort("use_robot_state").FixValue(context, False)
+        ResetRobot(self.station, station_context, self.scenario)
+        _, p_start = self._GroundTruth(context)
+        X_WO, perceived = self._PerceiveObject(context)
+        source_context = self.source.GetMyMutableContextFromRoot(context)
+        rollout = self.source.SetParameters(source_context, theta, X_WO=X_WO)
+        X_WE0 = X_WO @ RigidTransform(
+            _quaternion(rollout.poses_O[0, 3:]), rollout.poses_O[0, :3]
+        )
+        q0 = SolveInverseKinematics(
+            self.scenario, X_WE0, controller_plant=self.controller_plant
+        )
+        if q0 is None:
+            perceived = False  # unreachable start: the robot stays at home
+        else:
+            ResetRobot(self.station, station_context, self.scenario, q0)
+        t_end = float(rollout.times[-1]) + self.settle
+        if self.mode == "continuous":
+            n = int(np.floor((t_end - self.offset) / self.period + 1e-9)) + 1
+            times = self.offset + SAMPLE_DELAY + self.period * np.arange(n)
+            times = times[times <= t_end] if record_frames else np.zeros(0)
+        else:
+            times = np.asarray(rollout.keyframes.keyframe_times) + rollout.times[0]
+            times = times + KEYFRAME_SAMPLE_DELAY
+            times = times[times <= t_end]
+        self.simulator.Initialize()
+        latents, valid = [], []
+        for t in times:
+            self.simulator.AdvanceTo(float(t))
+            z, ok = self._ReadLatent(context)
+            latents.append(z)
+            valid.append(ok)
+        self.simulator.AdvanceTo(t_end)
+        d = self.encoder.latent_dim
+        Z = np.asarray(latents, dtype=np.float64).reshape(-1, d)
+        ok = np.asarray(valid, dtype=bool)
+        frames = None
+        if self.mode == "continuous":
+            rc = self.reward.GetMyContextFromRoot(context)
+            mc = self.monitor.GetMyContextFromRoot(context)
+            ret = self.reward.GetReturn(rc)
+            verdict = self.monitor.Verdict(mc)
+            n_frames = self.monitor.GetNumSteps(mc)
+            n_observed = self.monitor.GetNumObserved(mc)
+        else:
+            if ok.any():
+                X = np.where(ok[:, None], Z, np.nan)
+                beliefs = forward_beliefs(self.goal_hmm.hmm_, X, observed=ok)
+                ret = episode_return(beliefs, self.values)
+                verdict = self.goal_hmm.monitor(Z[ok])
+            else:
+                ret = 0.0
+                verdict = None
+            n_frames, n_observed = int(len(ok)), int(ok.sum())
+        if record_frames or self.mode == "keyframe":
+            rewards = np.zeros(len(ok))
+            if ok.any():
+                X = np.where(ok[:, None], Z, np.nan)
+                rewards = step_rewards(
+                    forward_beliefs(self.goal_hmm.hmm_, X, observed=ok), self.values
+                )
+            frames = {"time": times, "latent": Z, "valid": ok, "rewards": rewards}
+        angle, p_end = self._GroundTruth(context)
+        log = self._opening_logger.FindLog(context)
+        lid_log = np.asarray(log.data()[0])
+        moved = float(np.linalg.norm(p_end - p_start))
+        traj = None
+        if self.logger is not None:
+            from lfd_drake.station import GetPlant
+
+            meta = {
+                "object": self.object_name,
+                "skill": self.skill,
+                "mode": self.mode,
+                **(metadata or {}),
+            }
+            traj = TrajectoryLog.FromLogger(
+                self.logger,
+                context,
+                self.scenario,
+                meta,
+                num_positions=GetPlant(self.station).num_positions(),
+            )
+        return RolloutResult(
+            ret=float(ret),
+            monitor_success=bool(verdict.success) if verdict is not None else False,
+            monitor_score=float(verdict.score) if verdict is not None else np.nan,
+            monitor_reason=str(verdict.reason) if verdict is not None else "none",
+            success=LabelOutcome(self.skill, angle, moved),
+            final_opening=angle,
+            displacement=moved,
+            max_opening=float(lid_log.max()) if lid_log.size else angle,
+            min_opening=float(lid_log.min()) if lid_log.size else angle,
+            n_frames=int(n_frames),
+            n_observed=int(n_observed),
+            perceived=perceived,
+            X_WO_perceived=X_WO.GetAsMatrix4(),
+            sim_seconds=t_end,
+            wall_seconds=time.perf_counter() - wall,
+            frames=frames if record_frames or self.mode == "keyframe" else None,
+            trajectory=traj,
+            lid_trace=(np.array(log.sample_times()), lid_log.copy()),
+        )
+
+
+def _quaternion(wxyz: np.ndarray) -> Any:
+    from pydrake.common.eigen_geometry import Quaternion
+
+    q = np.asarray(wxyz, dtype=np.float64)
+    return Quaternion(q / np.linalg.norm(q))
+
+
+# --------------------------------------------------------------------------- search
+
+
+@dc.dataclass
+class RlConfig:
+    """The policy search's schedule and PI2-ES-Cov's settings (thesis 7.1).
+
+    Attributes:
+        n_episodes: updates (5).
+        n_rollouts: rollouts per episode (6).
+        n_elites, reuse_samples, weighting: see
+            :class:`~lfd_drake.learning.policy_search.PI2ESCovConfig`.
+        exploration_scale: multiplies the initial exploration covariances.
+        n_greedy: greedy (mean-parameter) executions per checkpoint (1, the
+            thesis), on the same object poses at every checkpoint.
+        save_rollouts: also save every rollout's replay (not only the greedy ones).
+        html: write a Meshcat HTML page per saved replay.
+        seed: seeds the search and every object pose (module docstring).
+    """
+
+    n_episodes: int = 5
+    n_rollouts: int = 6
+    n_elites: int = 5
+    reuse_samples: bool = True
+    weighting: str = "rank"
+    exploration_scale: float = 1.0
+    n_greedy: int = 1
+    save_rollouts: bool = False
+    html: bool = True
+    seed: int = 0
+
+    def search_config(self) -> PI2ESCovConfig:
+        n_elites = self.n_elites
+        if not self.reuse_samples:
+            n_elites = min(n_elites, self.n_rollouts)
+        return PI2ESCovConfig(
+            n_rollouts=self.n_rollouts,
+            n_elites=n_elites,
+            reuse_samples=self.reuse_samples,
+            weighting=self.weighting,  # type: ignore[arg-type]
+        )
+
+
+class _Replays:
+    """Saves replays under ``out/replays`` (npz + optional HTML)."""
+
+    def __init__(self, out: Path | None, html: bool, done: set[str]) -> None:
+        self.dir = None if out is None else Path(out) / "replays"
+        self.html = html
+        self.done = done
+        self._meshcat = None
+
+    def save(self, name: str, traj: TrajectoryLog | None) -> dict:
+        if self.dir is None or traj is None:
+            return {}
+        from lfd_drake.replay import ReplayInMeshcat
+
+        npz = self.dir / f"{name}.npz"
+        # A file of this name not recorded in the state belongs to an interrupted
+        # episode that is being recomputed (identically): replaced, said so.
+        if npz.exists() and name not in self.done:
+            warnings.warn(
+                f"{npz}: left by an interrupted run; replaced",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        traj.save(npz, overwrite=name not in self.done)
+        out = {"replay": str(npz)}
+        if self.html:
+            if self._meshcat is None:
+                from pydrake.geometry import StartMeshcat
+
+                self._meshcat = StartMeshcat()
+            html = self.dir / f"{name}.html"
+            ReplayInMeshcat(
+                traj, self._meshcat, html_out=html, overwrite=name not in self.done
+            )
+            out["html"] = str(html)
+        return out
+
+
+def _accuracy(records: list[dict]) -> float | None:
+    if not records:
+        return None
+    return float(np.mean([r["monitor_correct"] for r in records]))
+
+
+def RunPolicySearch(
+    rollouts: RolloutDiagram,
+    config: RlConfig | None = None,
+    out: str | Path | None = None,
+    *,
+    search: PI2ESCov | None = None,
+    progress: bool = True,
+    resume: bool = True,
+    record_frames: bool = False,
+) -> dict:
+    """PI2-ES-Cov with greedy checkpoints (module docstring); returns the report.
+
+    The report (also the last ``rl_state.json``'s ``report``) has
+    ``greedy_success`` (success ratio of the greedy executions per checkpoint,
+    the initial one first), ``greedy_return``, ``rollout_success`` and
+    ``rollout_return`` per episode, ``monitoring_accuracy_during_rl`` (the
+    monitor's verdict against the ground truth over every execution),
+    ``greedy_monitoring_accuracy``, ``replays`` / ``html`` (saved files), the
+    per-execution ``checkpoints`` and ``episodes`` records, ``search_history``
+    and timings. ``search`` defaults to the action model's
+    :meth:`ActionModel.MakeSearch`. With ``out`` and ``resume``, a state file
+    there is continued (its config must match).
+    """
+    from tqdm import tqdm
+
+    cfg = RlConfig() if config is None else config
+    out_dir = None if out is None else Path(out)
+    if search is None:
+        search = rollouts.action_model.MakeSearch(
+            cfg.search_config(), cfg.seed, cfg.exploration_scale
+        )
+    state_path = None if out_dir is None else out_dir / STATE_FILE
+    checkpoints: list[list[dict]] = []
+    episodes: list[list[dict]] = []
+    seconds = 0.0
+    if state_path is not None and state_path.exists():
+        if not resume:
+            raise FileExistsError(
+                f"{state_path}: a policy search is there; resume it or pick another OUT"
+            )
+        state = json.loads(state_path.read_text())
+        if state.get("version") != STATE_VERSION:
+            raise ValueError(f"{state_path}: state version {state.get('version')}")
+        if state["config"] != dc.asdict(cfg):
+            raise ValueError(
+                f"{state_path}: saved with config {state['config']}, asked for "
+                f"{dc.asdict(cfg)}; use another OUT"
+            )
+        search.load_state_dict(_from_json(state["search"]))
+        checkpoints, episodes = state["checkpoints"], state["episodes"]
+        seconds = float(state.get("seconds", 0.0))
+    done = {
+        Path(r["replay"]).stem
+        for rs in checkpoints + episodes
+        for r in rs
+        if "replay" in r
+    }
+    replays = _Replays(out_dir, cfg.html, done)
+    t_start = time.perf_counter()
+
+    def execute(theta, rng, name, save) -> dict:
+        res = rollouts.Rollout(
+            theta, rng, record_frames=record_frames, metadata={"execution": name}
+        )
+        rec = res.record()
+        rec["name"] = name
+        if save:
+            rec.update(replays.save(name, res.trajectory))
+            t, a = res.lid_trace
+            rec["lid_angle"] = {
+                "t": np.round(t, 4).tolist(),
+                "angle": np.round(a, 4).tolist(),
+            }
+        if record_frames and res.frames is not None:
+            rec["frames"] = {k: np.asarray(v).tolist() for k, v in res.frames.items()}
+        return rec
+
+    def greedy(checkpoint: int) -> list[dict]:
+        return [
+            execute(
+                search.mean_,
+                np.random.default_rng([cfg.seed, 0, j]),
+                f"greedy_ep{checkpoint:02d}_{j}",
+                True,
+            )
+            for j in range(cfg.n_greedy)
+        ]
+
+    def save_state() -> None:
+        if state_path is None:
+            return
+        state = {
+            "version": STATE_VERSION,
+            "config": dc.asdict(cfg),
+            "search": _to_json(search.state_dict()),
+            "checkpoints": checkpoints,
+            "episodes": episodes,
+            "seconds": seconds + time.perf_counter() - t_start,
+            "report": _report(cfg, search, checkpoints, episodes),
+        }
+        atomic_write_text(state_path, json.dumps(state))
+
+    total = cfg.n_greedy * (cfg.n_episodes + 1) + cfg.n_rollouts * cfg.n_episodes
+    bar = tqdm(total=total, desc="rl", disable=not progress)
+    bar.update(
+        len(episodes) * (cfg.n_rollouts + cfg.n_greedy)
+        + cfg.n_greedy * bool(checkpoints)
+    )
+    if not checkpoints:
+        checkpoints.append(greedy(0))
+        bar.update(cfg.n_greedy)
+        save_state()
+    while len(episodes) < cfg.n_episodes:
+        e = len(episodes)
+        if search.n_updates_ != e:
+            raise RuntimeError(f"search has {search.n_updates_} updates at episode {e}")
+        thetas = search.ask()
+        recs = []
+        for k, theta in enumerate(thetas):
+            recs.append(
+                execute(
+                    theta,
+                    np.random.default_rng([cfg.seed, 1 + e, k]),
+                    f"rollout_ep{e + 1:02d}_{k}",
+                    cfg.save_rollouts,
+                )
+            )
+            bar.update(1)
+            bar.set_postfix(ret=f"{recs[-1]['return']:.2f}")
+        search.tell(thetas, np.array([r["return"] for r in recs]))
+        episodes.append(recs)
+        checkpoints.append(greedy(e + 1))
+        bar.update(cfg.n_greedy)
+        save_state()
+    bar.close()
+    report = _report(cfg, search, checkpoints, episodes)
+    report["seconds"] = seconds + time.perf_counter() - t_start
+    return report
+
+
+def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) -> dict:
+    every = [r for rs in checkpoints + episodes for r in rs]
+    greedy = [r for rs in checkpoints for r in rs]
+    files = [r for r in every if "replay" in r]
+    return {
+        "greedy_success": [
+            float(np.mean([r["success"] for r in rs])) for rs in checkpoints
+        ],
+        "greedy_return": [
+            float(np.mean([r["return"] for r in rs])) for rs in checkpoints
+        ],
+        "greedy_final_opening": [
+            float(np.mean([r["final_opening"] for r in rs])) for rs in checkpoints
+        ],
+        "greedy_monitor_success": [
+            float(np.mean([r["monitor_success"] for r in rs])) for rs in checkpoints
+        ],
+        "rollout_success": [
+            float(np.mean([r["success"] for r in rs])) for rs in episodes
+        ],
+        "rollout_return": [
+            float(np.mean([r["return"] for r in rs])) for rs in episodes
+        ],
+        "monitoring_accuracy_during_rl": _accuracy(every),
+        "greedy_monitoring_accuracy": _accuracy(greedy),
+        "n_executions": len(every),
+        "replays": [r["replay"] for r in files],
+        "html": [r["html"] for r in files if "html" in r],
+        "checkpoints": checkpoints,
+        "episodes": episodes,
+        "search_history": search.history_,
+        "config": dc.asdict(cfg),
+    }
+
+
+# --------------------------------------------------------------------------- goal
+
+
+def TrainGoalModel(
+    method: str,
+    mode: str,
+    positives: list[tuple[np.ndarray, np.ndarray]],
+    *,
+    seed: int = 0,
+    epochs: int = 400,
+    eval_every: int = 50,
+    latent_dim: int = 8,
+    hmm_restarts: int = 3,
+    val: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    mrp_seed: int | None = None,
+) -> tuple[Any, Any, Any, dict]:
+    """Representation, goal HMM and MRP values from positive demonstrations.
+
+    The training of the monitoring experiment
+    (:func:`lfd_drake.experiments.monitoring._fit_representation`, the same
+    settings and selection): ``positives`` are ``(features (T, F), actions (T,
+    7))`` pairs without no-observation frames; "ours" keeps the epoch whose goal
+    model best tells ``val`` (default: the training demos) from their reversals.
+    The MRP values (:class:`~lfd_drake.learning.reward.MrpValues`) are sampled
+    over sequences as long as the demos on average. Returns ``(representation,
+    goal_hmm, mrp_values, info)``.
+    """
+    from lfd_drake.experiments.monitoring import (
+        MonitoringSettings,
+        _fit_representation,
+        _make_rep,
+        _single_thread,
+    )
+    from lfd_drake.learning.reward import MrpValues
+
+    settings = MonitoringSettings(
+        epochs=epochs,
+        eval_every=eval_every,
+        latent_dim=latent_dim,
+        hmm_restarts=hmm_restarts,
+    )
+    with _single_thread():
+        rep = _make_rep(method, mode, int(seed), settings)
+        rep, hmm, info = _fit_representation(
+            rep, positives, positives if val is None else val, int(seed) + 1, settings
+        )
+    length = int(np.ceil(np.mean([len(x) for x, _ in positives])))
+    values = MrpValues(
+        sequence_length=max(length, 2),
+        seed=int(seed) + 2 if mrp_seed is None else mrp_seed,
+    ).fit_hmm(hmm.hmm_, sorted(hmm.terminal_states_))
+    info = dict(info)
+    info.update(
+        {
+            "method": method,
+            "n_states": int(hmm.n_states_),
+            "terminal_states": [int(s) for s in sorted(hmm.terminal_states_)],
+            "threshold": float(hmm.threshold_),
+            "values": values.values_.tolist(),
+        }
+    )
+    return rep, hmm, values, info

@@ -1,0 +1,216 @@
+"""The RL rollout loop in Drake (lfd_drake.rl): real station, perception, PCAE,
+goal HMM, PI2-ES-Cov; small sizes (2 demos, 1 episode of 2 rollouts)."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lfd_drake import rl
+from lfd_drake.learning.policy_search import PI2ESCov, _from_json
+from lfd_drake.learning.reward import episode_return, forward_beliefs
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    from lfd_drake import DIAGRAMS_DIR
+    from lfd_drake.scenario import LoadScenario
+
+    return LoadScenario(
+        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        data="cameras: {camera: {rgb: false}}",
+    )
+
+
+@pytest.fixture(scope="module")
+def learned(scenario):
+    """Two perceived demos of the quick teacher; PCA goal model; DMP on them."""
+    from lfd_drake.teachers import TEACHER_STYLES
+
+    torch.set_num_threads(1)
+    demos = rl.RecordActionDemos(
+        scenario,
+        "box1",
+        "open",
+        "continuous",
+        2,
+        seed=3,
+        style=TEACHER_STYLES["quick"],
+        progress=False,
+    )
+    positives = [(d.features, d.actions) for d in demos]
+    rep, hmm, values, info = rl.TrainGoalModel(
+        "pca", "continuous", positives, seed=0, hmm_restarts=1
+    )
+    model = rl.FitActionModel(demos, "continuous", "open", n_bases=10)
+    rollouts = rl.RolloutDiagram(scenario, "box1", "open", model, rep, hmm, values)
+    return {
+        "demos": demos,
+        "rep": rep,
+        "hmm": hmm,
+        "values": values,
+        "model": model,
+        "rollouts": rollouts,
+    }
+
+
+def test_action_demos_and_models(learned):
+    demos, model = learned["demos"], learned["model"]
+    assert len(demos) == 2
+    for d in demos:
+        assert d.actions.shape[1] == 7 and d.features.shape == (len(d.time), 128)
+        np.testing.assert_allclose(np.linalg.norm(d.actions[:, 3:], axis=1), 1, 1e-6)
+        assert d.time[0] == 0.0 and 3.0 < d.time[-1] < 10.0
+    assert model.initial_params().shape == (10, 6)
+    C = model.exploration_covariances()
+    assert C.shape == (10, 6, 6)
+    assert np.all(np.linalg.eigvalsh(C) > 0)
+    assert model.duration == pytest.approx(np.mean([d.time[-1] for d in demos]))
+
+
+def test_one_episode_in_drake_and_resume(learned, tmp_path):
+    rollouts = learned["rollouts"]
+    calls = []
+    run = rollouts.Rollout
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return run(*args, **kwargs)
+
+    rollouts.Rollout = counted
+    try:
+        cfg = rl.RlConfig(n_episodes=1, n_rollouts=2, n_elites=2, html=False, seed=0)
+        report = rl.RunPolicySearch(
+            rollouts, cfg, tmp_path, progress=False, record_frames=True
+        )
+        assert len(calls) == 1 + 2 + 1  # greedy, 2 rollouts, greedy
+        hmm, V = learned["hmm"], learned["values"].values_
+        execs = [r for rs in report["checkpoints"] + report["episodes"] for r in rs]
+        assert len(execs) == 4
+        for rec in execs:
+            f = rec["frames"]
+            ok = np.asarray(f["valid"], dtype=bool)
+            Z = np.asarray(f["latent"])
+            # Online HmmReward return == offline POMRP on the same frames.
+            X = np.where(ok[:, None], Z, np.nan)
+            offline = episode_return(forward_beliefs(hmm.hmm_, X, observed=ok), V)
+            assert rec["return"] == pytest.approx(offline, rel=1e-9, abs=1e-9)
+            assert rec["return"] == pytest.approx(sum(f["rewards"]), abs=1e-9)
+            # Every camera frame of the run was processed by the monitor.
+            assert rec["n_frames"] == len(ok) and rec["n_observed"] == ok.sum()
+            assert rec["n_frames"] >= int(rec["sim_seconds"] / 0.1)
+            assert 0.0 < rec["return"] <= rec["n_frames"] + 1e-9
+            assert rec["perceived"]
+            assert rec["monitor_correct"] == (rec["monitor_success"] == rec["success"])
+        assert len(report["greedy_success"]) == 2
+        assert set(report["greedy_success"]) <= {0.0, 1.0}
+        acc = report["monitoring_accuracy_during_rl"]
+        assert acc == pytest.approx(np.mean([r["monitor_correct"] for r in execs]))
+        # Greedy executions: same object pose, so the same perceived X_WO.
+        returns = [r["return"] for r in report["episodes"][0]]
+        assert report["search_history"][0]["returns"] == pytest.approx(returns)
+        replays = sorted(p.name for p in (tmp_path / "replays").glob("*.npz"))
+        assert replays == ["greedy_ep00_0.npz", "greedy_ep01_0.npz"]
+
+        # The state file resumes: nothing is re-run, the report is the same.
+        state = json.loads((tmp_path / rl.STATE_FILE).read_text())
+        assert len(state["episodes"]) == 1
+        again = rl.RunPolicySearch(rollouts, cfg, tmp_path, progress=False)
+        assert len(calls) == 4
+        assert again["greedy_return"] == report["greedy_return"]
+        # The saved search continues bit-identically.
+        saved = learned["model"].MakeSearch(cfg.search_config(), 0)
+        saved.load_state_dict(_from_json(state["search"]))
+        fresh = learned["model"].MakeSearch(cfg.search_config(), 0)
+        thetas = fresh.ask()
+        fresh.tell(thetas, np.asarray(returns))
+        np.testing.assert_array_equal(saved.mean_, fresh.mean_)
+        np.testing.assert_array_equal(saved.ask()[0], fresh.ask()[0])
+        np.testing.assert_allclose(thetas[0], report_thetas(state)[0])
+        # Another config is refused rather than mixed in.
+        with pytest.raises(ValueError, match="config"):
+            rl.RunPolicySearch(
+                rollouts, dc.replace(cfg, n_rollouts=3), tmp_path, progress=False
+            )
+    finally:
+        rollouts.Rollout = run
+
+
+def report_thetas(state: dict) -> np.ndarray:
+    return np.asarray(_from_json(state["search"])["pool_thetas"])
+
+
+def test_search_state_file_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    s = PI2ESCov(rng.normal(size=(4, 3)), 0.1, seed=5)
+    s.tell(s.ask(), rng.normal(size=6))
+    s.save(tmp_path / "s.json")
+    t = PI2ESCov.load(tmp_path / "s.json")
+    np.testing.assert_array_equal(s.ask()[2], t.ask()[2])
+    assert t.n_updates_ == 1
+
+
+def test_experiment_rl_is_registered_and_parses():
+    import argparse
+
+    from lfd_drake.experiments import EXPERIMENT_REGISTRARS, add_experiment_parser
+    from lfd_drake.experiments.rl import (
+        RlSettings,
+        _settings_from_args,
+        format_table,
+        register_rl,
+        summarize,
+    )
+
+    assert register_rl in EXPERIMENT_REGISTRARS
+    parser = argparse.ArgumentParser()
+    add_experiment_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(
+        [
+            "experiment",
+            "rl",
+            "--skill",
+            "close",
+            "--mode",
+            "keyframe",
+            "--methods",
+            "ours,pca",
+            "--runs",
+            "2",
+            "--out",
+            "/tmp/x",
+            "--json",
+            "--quick",
+            "--episodes",
+            "3",
+        ]
+    )
+    s = _settings_from_args(args)
+    assert (s.skill, s.mode, s.n_episodes, s.n_rollouts) == ("close", "keyframe", 3, 5)
+    assert s == RlSettings.quick(skill="close", mode="keyframe", n_episodes=3)
+    assert RlSettings().n_episodes == 5 and RlSettings().n_rollouts == 6
+    recs = [
+        {
+            "method": "ours",
+            "seed": k,
+            "greedy_success": g,
+            "greedy_return": [1, 2],
+            "initial_success": g[0],
+            "final_success": g[-1],
+            "monitoring_accuracy_during_rl": a,
+            "seconds": 1.0,
+        }
+        for k, (g, a) in enumerate([([0.0, 1.0], 0.5), ([0.0, 0.0], 1.0)])
+    ]
+    out = summarize(recs, ["ours", "pca"])
+    assert out["ours"]["greedy_success_mean"] == [0.0, 0.5]
+    assert out["ours"]["greedy_success_std"] == [0.0, 0.5]
+    assert out["ours"]["monitoring_accuracy_during_rl"]["mean"] == 0.75
+    assert out["pca"] == {"n_runs": 0}
+    assert "0.50±0.50" in format_table(out)
