@@ -33,7 +33,7 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from lfd_drake.fileio import atomic_write_bytes  # noqa: F401 (re-exported)
+from lfd_drake.fileio import atomic_write_bytes
 from lfd_drake.scenario import DumpScenario, LoadScenario, Scenario
 
 #: Format version written into every trajectory file.

@@ -1002,25 +1002,17 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
     every = [r for rs in checkpoints + episodes for r in rs]
     greedy = [r for rs in checkpoints for r in rs]
     files = [r for r in every if "replay" in r]
+
+    def means(groups: list, key: str) -> list[float]:
+        return [float(np.mean([r[key] for r in rs])) for rs in groups]
+
     return {
-        "greedy_success": [
-            float(np.mean([r["success"] for r in rs])) for rs in checkpoints
-        ],
-        "greedy_return": [
-            float(np.mean([r["return"] for r in rs])) for rs in checkpoints
-        ],
-        "greedy_final_opening": [
-            float(np.mean([r["final_opening"] for r in rs])) for rs in checkpoints
-        ],
-        "greedy_monitor_success": [
-            float(np.mean([r["monitor_success"] for r in rs])) for rs in checkpoints
-        ],
-        "rollout_success": [
-            float(np.mean([r["success"] for r in rs])) for rs in episodes
-        ],
-        "rollout_return": [
-            float(np.mean([r["return"] for r in rs])) for rs in episodes
-        ],
+        "greedy_success": means(checkpoints, "success"),
+        "greedy_return": means(checkpoints, "return"),
+        "greedy_final_opening": means(checkpoints, "final_opening"),
+        "greedy_monitor_success": means(checkpoints, "monitor_success"),
+        "rollout_success": means(episodes, "success"),
+        "rollout_return": means(episodes, "return"),
         "monitoring_accuracy_during_rl": _accuracy(every),
         "greedy_monitoring_accuracy": _accuracy(greedy),
         "n_executions": len(every),
