@@ -136,7 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     from lfd_drake.dataset import add_dataset_parser
     from lfd_drake.experiments import add_experiment_parser
 
-    add_dataset_parser(sub)
+    dataset = add_dataset_parser(sub)
+    from lfd_drake.dataset_features import add_features_parser
+
+    add_features_parser(
+        next(a for a in dataset._actions if isinstance(a, argparse._SubParsersAction))
+    )
     add_experiment_parser(sub)
     _add_record(sub)
     return parser
