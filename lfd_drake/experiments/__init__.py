@@ -19,6 +19,7 @@ from typing import Any
 
 from lfd_drake.experiments.monitoring import register_monitoring
 from lfd_drake.experiments.rl import register_rl
+from lfd_drake.experiments.transfer import register_transfer
 
 __all__ = ["EXPERIMENT_REGISTRARS", "add_experiment_parser"]
 
@@ -26,6 +27,7 @@ __all__ = ["EXPERIMENT_REGISTRARS", "add_experiment_parser"]
 EXPERIMENT_REGISTRARS: list[Callable[[Any], argparse.ArgumentParser]] = [
     register_monitoring,
     register_rl,
+    register_transfer,
 ]
 
 

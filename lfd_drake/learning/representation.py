@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
+import math
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, fields, replace
@@ -541,7 +542,8 @@ class ThesisModel:
     ``action_dim_``, ``history_`` (mean L_final per epoch, train mode),
     ``history_terms_`` (mean of every term per epoch), ``val_history_`` ((epoch,
     L_final) on the validation demos), ``select_history_`` ((epoch, score)),
-    ``best_epoch_`` and ``best_score_``.
+    ``best_epoch_``, ``best_score_`` and ``optimizer_`` (the Adam optimiser of the
+    last ``fit``, see :meth:`make_optimizer`).
     """
 
     def __init__(self, config: ThesisModelConfig | None = None, **overrides: Any):
@@ -561,6 +563,7 @@ class ThesisModel:
         self.select_history_: list[tuple[int, float]] = []
         self.best_epoch_: int | None = None
         self.best_score_: float | None = None
+        self.optimizer_: torch.optim.Optimizer | None = None
         # Set by from_pretrained_modules: fit() then keeps the copied weights and
         # input standardization instead of re-initialising.
         self._warm_start = False
@@ -601,6 +604,19 @@ class ThesisModel:
         return pad_demos(pairs)
 
     # ----------------------------------------------------------------- training
+
+    def make_optimizer(self) -> torch.optim.Optimizer:
+        """The optimiser ``fit`` trains with: Adam over all parameters of
+        ``network_`` at ``config.lr`` with ``config.weight_decay`` (thesis 5.1).
+
+        A model made by :meth:`from_pretrained_modules` has ``config.lr`` already
+        scaled by its ``lr_scale`` (thesis 8.1: 0.2x), so fine-tuning runs at the
+        reduced rate.
+        """
+        net = self._check_fitted()
+        return torch.optim.Adam(
+            net.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
+        )
 
     def fit(
         self,
@@ -681,9 +697,8 @@ class ThesisModel:
         best_state: dict[str, torch.Tensor] | None = None
 
         gen = torch.Generator().manual_seed(cfg.seed)
-        optimizer = torch.optim.Adam(
-            net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
-        )
+        optimizer = self.make_optimizer()
+        self.optimizer_ = optimizer
         term_names = ("L1", "L2", "L3", "L_C", "L_final")
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed + 1)  # dropout masks
@@ -806,6 +821,8 @@ class ThesisModel:
         match the source's.
         """
         src_net = source._check_fitted()
+        if not (math.isfinite(lr_scale) and lr_scale > 0):
+            raise ValueError(f"lr_scale must be a positive number, got {lr_scale}")
         cfg = config if config is not None else source.config
         for name in ("latent_dim", "encoder_hidden", "decoder_hidden"):
             if getattr(cfg, name) != getattr(source.config, name):

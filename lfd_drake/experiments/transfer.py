@@ -1,0 +1,1001 @@
+"""The transfer learning experiments of thesis chapter 8 (Tables 8.1, 8.2, Figures
+8.2, 8.3, 8.5).
+
+``lfd-drake experiment transfer --setting skill|object|domain --data DIR --limits
+all,10,5,2 --seeds 20 --out OUT`` or :func:`run_transfer` from Python.
+
+Pairs, from the dataset's sets (a set is a *task*, ``{object}_{skill}_{mode}``):
+
+* ``skill`` (same object, different skill; 8.1): for every object and mode, every
+  ordered pair of its skills (``box1_open -> box1_close`` and back);
+* ``object`` (same skill, different object; 8.2): for every skill and mode, every
+  ordered pair of objects that have it (``box1_open -> box2_open`` and back). New
+  objects' sets join automatically; ``sets`` restricts the tasks used.
+
+Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
+
+1. The **target** task is split exactly as in the monitoring experiment
+   (:func:`~lfd_drake.experiments.monitoring.split_indices`: 50 / 25 / 25 % of its
+   positives into train / validation / test, as many near-misses as test
+   positives). The **limit counts the target's training positives**: the first
+   ``limit`` of the training split in an order drawn from (seed, target), so the
+   limited sets are nested (2 of 5 of 10 of all); ``all`` is the whole training split
+   (half of the positives: 20 of 40, 15 of 30). The validation positives (for the
+   epoch selection) and the test positives and near-misses are the same at every
+   limit and with or without transfer; near-misses are used only for the test.
+2. **Without transfer** (``scratch``): the thesis model trained from scratch on the
+   limited target demos, the best epoch by validation accuracy, a goal HMM on their
+   latents, exactly as in the monitoring experiment (at limit ``all`` the result
+   equals the monitoring experiment's "ours" at the same seed).
+3. **With transfer**:
+
+   * ``skill``: the source model is trained as the monitoring experiment trains it
+     on the source task at this seed (its training split, epoch selection on its
+     validation split); its Encoder and Decoder are copied into a new model with a
+     fresh NSP (:func:`~lfd_drake.learning.transfer.skill_transfer_model`), which is
+     fine-tuned on the limited target demos at ``lr_scale`` (0.2) x the learning rate
+     for the same number of epochs, with the same epoch selection; the goal HMM is
+     fitted on the limited target demos' latents.
+   * ``object``: the model is trained from scratch on the union of the source's
+     training split and the limited target demos
+     (:func:`~lfd_drake.learning.transfer.object_transfer_demos`), epoch selection
+     on the target's validation positives; the goal HMM is fitted on the union's
+     latents too (the thesis trains "the model on the combined data": one skill, two
+     objects).
+   * ``domain``: perceptual domain adaptation (8.3); needs a second feature domain
+     of the same demos, see :func:`_domain_unavailable`.
+
+4. Accuracy on the target's test positives + near-misses (normal threshold; the
+   optimal one is stored too).
+
+Effects (Tables 8.1 / 8.2): per pair and limit, the accuracies with and without
+transfer over the seeds both have are compared by
+:func:`~lfd_drake.learning.transfer.compare_accuracies`, by default Welch's
+two-sided t-test, ``p < 0.05`` (the thesis does not name its test); positive /
+negative / no significant effect are counted per limit.
+
+Seeding: everything from ``numpy.random.default_rng([seed, crc32(task), k])`` as in
+the monitoring experiment (k = 0 split, 1 near-misses, 2 model, 3 HMM, 4 the order
+the limits take the training positives in), so a result depends only on (arm,
+source, target, limit, seed) and the settings.
+
+Outputs under ``OUT`` (several settings may share one OUT; their ``scratch`` results
+are then computed once):
+
+* ``results.jsonl``: one JSON object per (arm, target, limit, seed), appended by the
+  parent process (flush + fsync). A re-run skips finished ones; ``force`` recomputes
+  the requested ones; failures go to ``errors.jsonl`` and are retried next time.
+* ``summary_{setting}.json``, ``table_{setting}.txt`` (Table 8.1 / 8.2 and the
+  per-pair table, also printed by the CLI) and ``fig8_2_skill.png`` /
+  ``fig8_3_object.png`` / ``fig8_5_domain.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses as dc
+import json
+import sys
+import time
+import traceback
+import warnings
+from collections.abc import Sequence
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfd_drake.experiments.monitoring import (
+    MODES,
+    MonitoringSettings,
+    TaskData,
+    _append_line,
+    _derived_seed,
+    _fit_representation,
+    _grid,
+    _json_safe,
+    _make_rep,
+    _out_lock,
+    _parse_lines,
+    _pct,
+    _resolve_seeds,
+    _rewrite_lines,
+    _save_figure,
+    _single_thread,
+    _stats,
+    _stream,
+    load_tasks,
+    split_indices,
+)
+from lfd_drake.fileio import atomic_write_text
+from lfd_drake.learning.transfer import (
+    EFFECTS,
+    FINE_TUNE_LR_SCALE,
+    SIGNIFICANCE_TESTS,
+    compare_accuracies,
+    count_effects,
+    format_limit,
+    object_transfer_demos,
+    parse_limits,
+)
+
+__all__ = [
+    "SETTINGS",
+    "TransferJob",
+    "TransferSettings",
+    "format_transfer_tables",
+    "make_pairs",
+    "register_transfer",
+    "run_transfer",
+    "run_transfer_job",
+    "summarize_transfer",
+    "target_split",
+    "transfer_main",
+]
+
+#: Transfer settings of thesis chapter 8.
+SETTINGS: tuple[str, ...] = ("skill", "object", "domain")
+DEFAULT_LIMITS: tuple[int | None, ...] = (None, 10, 5, 2)
+RESULTS_FILE = "results.jsonl"
+ERRORS_FILE = "errors.jsonl"
+FIGURES = {
+    "skill": "fig8_2_skill.png",
+    "object": "fig8_3_object.png",
+    "domain": "fig8_5_domain.png",
+}
+TABLE_NAMES = {"skill": "Table 8.1", "object": "Table 8.2", "domain": "Figure 8.5"}
+TITLES = {
+    "skill": "same object - different skill",
+    "object": "same skill - different object",
+    "domain": "perceptual domain adaptation",
+}
+#: Version of the record layout in results.jsonl.
+RECORD_VERSION = 1
+#: Stream of (seed, target) that orders the training positives for the limits.
+_LIMIT_STREAM = 4
+
+
+# --------------------------------------------------------------------------- settings
+
+
+@dc.dataclass(frozen=True)
+class TransferSettings:
+    """Settings every result depends on (stored with each record; a re-run reuses a
+    record only if they match)."""
+
+    #: Training (and fine-tuning) epochs of the thesis model (thesis 5.1: 400).
+    epochs: int = 400
+    #: Validation accuracy every this many epochs (and after the last).
+    eval_every: int = 50
+    latent_dim: int = 8
+    hmm_restarts: int = 3
+    val_hmm_restarts: int | None = None
+    only_agreeing: bool = False
+    #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2).
+    lr_scale: float = FINE_TUNE_LR_SCALE
+
+    def __post_init__(self) -> None:
+        if not self.lr_scale > 0:
+            raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
+        self.monitoring()  # validates the rest
+
+    def monitoring(self) -> MonitoringSettings:
+        """The monitoring experiment's settings with the same values."""
+        return MonitoringSettings(
+            epochs=self.epochs,
+            eval_every=self.eval_every,
+            latent_dim=self.latent_dim,
+            hmm_restarts=self.hmm_restarts,
+            val_hmm_restarts=self.val_hmm_restarts,
+            only_agreeing=self.only_agreeing,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dc.asdict(self)
+        d["split"] = self.monitoring().to_dict()["split"]
+        d["record_version"] = RECORD_VERSION
+        return d
+
+
+@dc.dataclass(frozen=True, order=True)
+class TransferJob:
+    """One unit of work: an arm (``scratch``, ``skill``, ``object``) for a target,
+    (a source) and a seed, computing the given limits (``None`` = all); one record
+    per limit. The skill arm's source model is trained once per job."""
+
+    arm: str
+    target: str
+    seed: int
+    source: str = ""
+    limits: tuple[int | None, ...] = ()
+
+    @property
+    def method(self) -> str:
+        """The record's ``method``: ``scratch`` or ``{arm}:{source}``."""
+        return "scratch" if self.arm == "scratch" else f"{self.arm}:{self.source}"
+
+
+def _limit_key(limit: int | None) -> int:
+    return 0 if limit is None else int(limit)
+
+
+def _rec_key(r: dict[str, Any]) -> tuple[str, str, int, int]:
+    lim = r.get("limit")
+    return (r["task"], r["method"], int(r["seed"]), _limit_key(lim))
+
+
+# --------------------------------------------------------------------------- pairs
+
+
+def make_pairs(tasks: Sequence[TaskData], setting: str) -> list[tuple[str, str]]:
+    """Ordered (source, target) task pairs of ``setting`` among ``tasks``: skill -
+    same object and mode, different skill; object - same skill and mode, different
+    object. In the tasks' order."""
+    if setting not in ("skill", "object"):
+        raise ValueError(f"pairs are defined for 'skill' and 'object', not {setting!r}")
+    pairs = []
+    for s in tasks:
+        for t in tasks:
+            if s is t or s.mode != t.mode:
+                continue
+            if setting == "skill" and s.object == t.object and s.skill != t.skill:
+                pairs.append((s.name, t.name))
+            if setting == "object" and s.skill == t.skill and s.object != t.object:
+                pairs.append((s.name, t.name))
+    return pairs
+
+
+# --------------------------------------------------------------------------- one job
+
+
+def target_split(task: TaskData, seed: int) -> dict[str, np.ndarray]:
+    """The monitoring split of (task, seed) plus ``order``: the training indices in
+    the seeded order the limits take them in (``order[:limit]``)."""
+    split = split_indices(len(task.positives), len(task.near_misses), seed, task.name)
+    perm = _stream(seed, task.name, _LIMIT_STREAM).permutation(split["train"].size)
+    return {**split, "order": split["train"][perm]}
+
+
+def _limited_indices(split: dict[str, np.ndarray], limit: int | None) -> np.ndarray:
+    order = split["order"]
+    return np.sort(order if limit is None else order[: int(limit)])
+
+
+def _evaluate(rep: Any, hmm: Any, test: Sequence[Any], nm: Sequence[Any]) -> dict:
+    z_test = rep.transform_demos(test)
+    z_nm = rep.transform_demos(nm)
+    ev = hmm.evaluate(z_test, z_nm)
+    pos_ok = [hmm.monitor(z).success for z in z_test]
+    nm_ok = [not hmm.monitor(z).success for z in z_nm]
+    return {
+        "accuracy": float(ev["accuracy"]),
+        "optimal_accuracy": float(ev["optimal_accuracy"]),
+        "positive_accuracy": float(np.mean(pos_ok)),
+        "near_miss_accuracy": float(np.mean(nm_ok)) if nm_ok else None,
+        "n_states": int(hmm.n_states_),
+    }
+
+
+def _pretrain_source(
+    source: TaskData, seed: int, ms: MonitoringSettings
+) -> tuple[Any, dict[str, Any]]:
+    """The source model of the skill arm: the monitoring experiment's "ours" on the
+    source task at this seed (training split, epoch selection on validation)."""
+    split = split_indices(
+        len(source.positives), len(source.near_misses), seed, source.name
+    )
+    train = [source.positives[i] for i in split["train"]]
+    val = [source.positives[i] for i in split["val"]]
+    rep = _make_rep("ours", source.mode, _derived_seed(seed, source.name, 2), ms)
+    rep, _, info = _fit_representation(
+        rep, train, val, _derived_seed(seed, source.name, 3), ms
+    )
+    return rep, {
+        "source_best_epoch": info["best_epoch"],
+        "source_train_seconds": float(info["train_seconds"]),
+        "n_source_train": len(train),
+        "source_train_ids": [source.positive_ids[i] for i in split["train"]],
+    }
+
+
+def _source_train(source: TaskData, seed: int) -> tuple[list[Any], list[int]]:
+    split = split_indices(
+        len(source.positives), len(source.near_misses), seed, source.name
+    )
+    return (
+        [source.positives[i] for i in split["train"]],
+        [source.positive_ids[i] for i in split["train"]],
+    )
+
+
+def run_transfer_job(
+    job: TransferJob,
+    target: TaskData,
+    source: TaskData | None,
+    settings: TransferSettings,
+) -> list[dict[str, Any]]:
+    """Run one :class:`TransferJob`; return one record per limit.
+
+    Single-threaded, deterministic. A failure is returned as one record with an
+    ``error`` (and no ``limit``) instead of raised.
+    """
+    from lfd_drake.learning.transfer import skill_transfer_model
+
+    base = {
+        "task": job.target,
+        "method": job.method,
+        "arm": job.arm,
+        "source": job.source or None,
+        "target": job.target,
+        "object": target.object,
+        "skill": target.skill,
+        "mode": target.mode,
+        "seed": int(job.seed),
+        "settings": settings.to_dict(),
+        "data_fingerprint": target.fingerprint,
+        "source_fingerprint": source.fingerprint if source is not None else None,
+    }
+    if job.arm not in ("scratch", "skill", "object"):
+        return [{**base, "error": f"ValueError: unknown arm {job.arm!r}"}]
+    if job.arm != "scratch" and (source is None or source.mode != target.mode):
+        return [{**base, "error": "ValueError: transfer needs a source of the mode"}]
+    ms = settings.monitoring()
+    out = []
+    try:
+        with _single_thread(), warnings.catch_warnings():
+            # Few target frames make the HMM fall back to fewer states (a warning).
+            warnings.simplefilter("ignore", RuntimeWarning)
+            split = target_split(target, job.seed)
+            val = [target.positives[i] for i in split["val"]]
+            test = [target.positives[i] for i in split["test"]]
+            nm = [target.near_misses[i] for i in split["near_miss"]]
+            model_seed = _derived_seed(job.seed, target.name, 2)
+            hmm_seed = _derived_seed(job.seed, target.name, 3)
+            shared: dict[str, Any] = {}
+            source_model = None
+            if job.arm == "skill":
+                assert source is not None
+                t0 = time.perf_counter()
+                source_model, shared = _pretrain_source(source, job.seed, ms)
+                shared["source_seconds"] = time.perf_counter() - t0
+            elif job.arm == "object":
+                assert source is not None
+                src_train, src_ids = _source_train(source, job.seed)
+                shared = {"n_source_train": len(src_train), "source_train_ids": src_ids}
+            for limit in job.limits:
+                t0 = time.perf_counter()
+                idx = _limited_indices(split, limit)
+                tgt_train = [target.positives[i] for i in idx]
+                rep = _make_rep("ours", target.mode, model_seed, ms)
+                train = tgt_train
+                if job.arm == "skill":
+                    rep = skill_transfer_model(
+                        source_model, rep.config, lr_scale=settings.lr_scale
+                    )
+                elif job.arm == "object":
+                    train = object_transfer_demos(src_train, tgt_train)
+                rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
+                rec = {
+                    **base,
+                    **shared,
+                    "limit": limit,
+                    **_evaluate(rep, hmm, test, nm),
+                    "lr": float(rep.config.lr),
+                    "best_epoch": info["best_epoch"],
+                    "select_history": info["select_history"],
+                    "train_seconds": float(info["train_seconds"]),
+                    "n_target_train": len(tgt_train),
+                    "n_train": len(train),
+                    "n_val": len(val),
+                    "n_test": len(test),
+                    "n_near_miss": len(nm),
+                    "target_train_ids": [target.positive_ids[i] for i in idx],
+                    "test_ids": [target.positive_ids[i] for i in split["test"]],
+                    "near_miss_ids": [
+                        target.near_miss_ids[i] for i in split["near_miss"]
+                    ],
+                    "model_seed": model_seed,
+                    "hmm_seed": hmm_seed,
+                    "error": None,
+                }
+                rec["seconds"] = time.perf_counter() - t0
+                out.append(rec)
+    except Exception as exc:  # noqa: BLE001 - reported as a failed job
+        tb = traceback.format_exc().strip().splitlines()
+        return [
+            *out,
+            {**base, "error": f"{type(exc).__name__}: {exc}", "traceback": tb[-6:]},
+        ]
+    return out
+
+
+# --------------------------------------------------------------------------- summary
+
+
+def summarize_transfer(
+    records: Sequence[dict[str, Any]],
+    setting: str,
+    pairs: Sequence[tuple[str, str]],
+    modes: dict[str, str],
+    limits: Sequence[int | None],
+    seeds: Sequence[int],
+    test: str = "welch",
+    alpha: float = 0.05,
+) -> dict[str, Any]:
+    """Per pair and limit: accuracy with / without transfer (mean, std over seeds,
+    ``ddof = 0``), the test's p-value and the effect; per limit (all modes and each
+    mode) the counts of positive / negative / no significant effect. Only seeds
+    with both results count (so the comparison stays paired by split)."""
+    seed_set = {int(s) for s in seeds}
+    got: dict[tuple[str, str, int, int], dict[str, Any]] = {}
+    for r in records:
+        if r.get("error") or int(r["seed"]) not in seed_set:
+            continue
+        got[_rec_key(r)] = r
+    per_pair = []
+    for src, tgt in pairs:
+        entry: dict[str, Any] = {
+            "source": src,
+            "target": tgt,
+            "mode": modes[tgt],
+            "limits": {},
+        }
+        method = f"{setting}:{src}"
+        for lim in limits:
+            k = _limit_key(lim)
+            both = sorted(
+                s
+                for s in seed_set
+                if (tgt, method, s, k) in got and (tgt, "scratch", s, k) in got
+            )
+            w = [got[(tgt, method, s, k)]["accuracy"] for s in both]
+            wo = [got[(tgt, "scratch", s, k)]["accuracy"] for s in both]
+            cell: dict[str, Any] = {
+                "with": _stats(w),
+                "without": _stats(wo),
+                "seeds": both,
+                "n_target_train": (
+                    got[(tgt, "scratch", both[0], k)]["n_target_train"]
+                    if both
+                    else None
+                ),
+            }
+            if both:
+                cell["test"] = compare_accuracies(w, wo, test, alpha).to_dict()
+            entry["limits"][format_limit(lim)] = cell
+        per_pair.append(entry)
+    counts: dict[str, dict[str, dict[str, int]]] = {"all": {}}
+    for mode in MODES:
+        if any(p["mode"] == mode for p in per_pair):
+            counts[mode] = {}
+    for lim in limits:
+        name = format_limit(lim)
+        for group in counts:
+            tests = [
+                p["limits"][name]["test"]
+                for p in per_pair
+                if "test" in p["limits"][name] and group in ("all", p["mode"])
+            ]
+            counts[group][name] = count_effects(tests)
+    return {
+        "setting": setting,
+        "title": TITLES[setting],
+        "test": test,
+        "test_name": SIGNIFICANCE_TESTS[test],
+        "alpha": alpha,
+        "limits": [format_limit(x) for x in limits],
+        "seeds": sorted(seed_set),
+        "pairs": per_pair,
+        "counts": counts,
+    }
+
+
+def _short(task: str) -> str:
+    return task.rsplit("_", 1)[0]
+
+
+def format_transfer_tables(summary: dict[str, Any]) -> str:
+    """Table 8.1 / 8.2 (effect counts per limit, per mode group) and the per-pair
+    table (accuracy % with / without, difference, p, effect), as plain text."""
+    setting = summary["setting"]
+    limits = summary["limits"]
+    n_seeds = len(summary["seeds"])
+    out = [
+        f"{TABLE_NAMES[setting]} ({summary['title']}): pairs by effect of transfer "
+        f"on monitoring accuracy; {summary['test_name']}, p < {summary['alpha']}, "
+        f"over up to {n_seeds} seed(s)"
+    ]
+    label = {
+        "positive": "Positive transfer",
+        "negative": "Negative transfer",
+        "none": "No significant effect",
+    }
+    for group, by_lim in summary["counts"].items():
+        rows = [[f"data limit ({group} modes)" if group == "all" else group, *limits]]
+        for eff in EFFECTS:
+            rows.append([label[eff], *(str(by_lim[lim][eff]) for lim in limits)])
+        out += ["", *_grid(rows, 1)]
+    out += ["", "Per pair: accuracy (%) mean ± std over seeds"]
+    rows = [
+        [
+            "source -> target",
+            "mode",
+            "limit",
+            "n",
+            "without",
+            "with",
+            "diff",
+            "p",
+            "effect",
+        ]
+    ]
+    for p in summary["pairs"]:
+        for lim in limits:
+            c = p["limits"][lim]
+            t = c.get("test")
+            rows.append(
+                [
+                    f"{_short(p['source'])} -> {_short(p['target'])}",
+                    p["mode"],
+                    lim,
+                    str(c["with"]["n"]),
+                    _pct(c["without"]),
+                    _pct(c["with"]),
+                    "-" if t is None else f"{100 * t['diff']:+.1f}",
+                    "-" if t is None or t["p_value"] is None else f"{t['p_value']:.3f}",
+                    "" if t is None or t["effect"] == "none" else t["effect"],
+                ]
+            )
+    out += _grid(rows, 1)
+    return "\n".join(out) + "\n"
+
+
+def plot_transfer(summary: dict[str, Any], path: Path) -> None:
+    """Figures 8.2 / 8.3 / 8.5: one panel per unordered task pair (and mode), the
+    two directions in blue and red; light bars without transfer, dark bars with;
+    x: target data limits; std error bars; a star marks a significant effect."""
+    from matplotlib.figure import Figure
+
+    groups: dict[tuple[str, frozenset[str]], list[dict[str, Any]]] = {}
+    for p in summary["pairs"]:
+        key = (p["mode"], frozenset((p["source"], p["target"])))
+        groups.setdefault(key, []).append(p)
+    if not groups:
+        return
+    keys = sorted(groups, key=lambda k: (MODES.index(k[0]), sorted(k[1])))
+    ncol = min(4, len(keys))
+    nrow = -(-len(keys) // ncol)
+    fig = Figure(figsize=(4.2 * ncol, 3.4 * nrow + 0.6), layout="constrained")
+    axes = fig.subplots(nrow, ncol, squeeze=False)
+    limits = summary["limits"]
+    colors = [("#9ecae1", "#08519c"), ("#fcae91", "#a50f15")]
+    for ax, key in zip(axes.flat, keys, strict=False):
+        ps = sorted(groups[key], key=lambda p: p["target"])
+        x = np.arange(len(limits))
+        w = 0.8 / (2 * len(ps))
+        for j, p in enumerate(ps):
+            light, dark = colors[j % 2]
+            name = f"{_short(p['source'])} -> {_short(p['target'])}"
+            for k, (arm, col) in enumerate((("without", light), ("with", dark))):
+                cells = [p["limits"][lim][arm] for lim in limits]
+                ax.bar(
+                    x - 0.4 + w * (2 * j + k + 0.5),
+                    [100 * (c["mean"] or 0) for c in cells],
+                    w,
+                    yerr=[100 * (c["std"] or 0) for c in cells],
+                    capsize=2,
+                    color=col,
+                    label=f"{name}, {'transfer' if arm == 'with' else 'no transfer'}",
+                )
+            # A star over the transfer bar marks a significant effect.
+            for i, lim in enumerate(limits):
+                t = p["limits"][lim].get("test")
+                if t and t["effect"] != "none":
+                    c = p["limits"][lim]["with"]
+                    ax.text(
+                        x[i] - 0.4 + w * (2 * j + 1.5),
+                        min(100 * (c["mean"] + c["std"]) + 1, 101),
+                        "*",
+                        ha="center",
+                        fontsize=10,
+                    )
+        ax.set_xticks(x, ["No limit" if lim == "all" else lim for lim in limits])
+        ax.set_ylim(0, 105)
+        ax.grid(axis="y", alpha=0.3)
+        names = sorted({_short(t) for t in key[1]})
+        ax.set_title(f"{' / '.join(names)} ({key[0]})", fontsize=9)
+        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2)
+    for ax in list(axes.flat)[len(keys) :]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("accuracy (%)")
+    fig.suptitle(
+        f"Transfer, {summary['title']}: accuracy at target data limits "
+        f"({len(summary['seeds'])} seeds)"
+    )
+    _save_figure(fig, path)
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def _domain_unavailable() -> str:
+    """Why ``--setting domain`` cannot run yet (or ``""`` when it can)."""
+    missing = []
+    try:
+        import lfd_drake.learning.domain  # noqa: F401
+    except ImportError:
+        missing.append(
+            "lfd_drake.learning.domain (an Encoder on RGB-CNN features trained to "
+            "mimic the source Encoder's latent, thesis 8.3)"
+        )
+    import inspect
+
+    if "features" not in inspect.signature(load_tasks).parameters:
+        missing.append(
+            "load_tasks(features=...) to read a second feature domain (RGB CNN "
+            "features) of the same demonstrations"
+        )
+    if missing:
+        return "the domain setting needs: " + "; ".join(missing)
+    return "the domain setting is not wired into this experiment yet"
+
+
+def run_transfer(
+    data_dir: str | PathLike[str],
+    setting: str | Sequence[str] = "skill",
+    limits: str | Sequence[int | str | None] = DEFAULT_LIMITS,
+    seeds: int | Sequence[int] = 20,
+    out: str | PathLike[str] = "transfer_out",
+    jobs: int = 1,
+    sets: Sequence[str] | str | None = None,
+    modes: Sequence[str] | str | None = None,
+    epochs: int | None = None,
+    eval_every: int = 50,
+    *,
+    latent_dim: int = 8,
+    hmm_restarts: int = 3,
+    val_hmm_restarts: int | None = None,
+    lr_scale: float = FINE_TUNE_LR_SCALE,
+    only_agreeing: bool = False,
+    test: str = "welch",
+    alpha: float = 0.05,
+    first_seed: int = 0,
+    force: bool = False,
+    plots: bool = True,
+    progress: bool = False,
+) -> dict[str, dict[str, Any]]:
+    """Run the transfer experiment(s) (see the module docstring) and write ``out``.
+
+    ``setting``: ``"skill"``, ``"object"``, ``"domain"`` or several (a list or
+    ``"skill,object"``; they share the ``scratch`` results). ``limits``: target data
+    limits (``"all,10,5,2"``). ``modes``: keep only tasks of these modes. The other
+    arguments are as for :func:`~lfd_drake.experiments.monitoring.run_monitoring`.
+
+    Returns ``{setting: summary}`` (also ``out/summary_{setting}.json``), each with
+    ``run``: ``computed`` / ``skipped`` / ``failed`` records, ``seconds``, ``errors``.
+    """
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    t_start = time.perf_counter()
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    if isinstance(setting, str):
+        setting = [s.strip() for s in setting.split(",") if s.strip()]
+    chosen = list(dict.fromkeys(setting))
+    bad = [s for s in chosen if s not in SETTINGS]
+    if bad or not chosen:
+        raise ValueError(f"unknown setting(s) {bad or chosen}; expected {SETTINGS}")
+    if "domain" in chosen:
+        raise NotImplementedError(_domain_unavailable())
+    if test not in SIGNIFICANCE_TESTS:
+        raise ValueError(
+            f"unknown test {test!r}; expected {sorted(SIGNIFICANCE_TESTS)}"
+        )
+    limit_list = parse_limits(limits if isinstance(limits, str) else list(limits))
+    seed_list = _resolve_seeds(seeds, first_seed)
+    settings = TransferSettings(
+        epochs=400 if epochs is None else int(epochs),
+        eval_every=int(eval_every),
+        latent_dim=int(latent_dim),
+        hmm_restarts=int(hmm_restarts),
+        val_hmm_restarts=val_hmm_restarts,
+        only_agreeing=bool(only_agreeing),
+        lr_scale=float(lr_scale),
+    )
+    if isinstance(sets, str):
+        sets = [s for s in sets.split(",") if s.strip()]
+    tasks = load_tasks(data_dir, sets, only_agreeing=only_agreeing)
+    if modes is not None:
+        if isinstance(modes, str):
+            modes = [m.strip() for m in modes.split(",") if m.strip()]
+        unknown = sorted(set(modes) - set(MODES))
+        if unknown:
+            raise ValueError(f"unknown mode(s) {unknown}; expected {list(MODES)}")
+        tasks = [t for t in tasks if t.mode in modes]
+    by_name = {t.name: t for t in tasks}
+    pairs = {s: make_pairs(tasks, s) for s in chosen}
+    if not any(pairs.values()):
+        raise ValueError(
+            f"{data_dir}: no {'/'.join(chosen)} transfer pairs among the sets "
+            f"{sorted(by_name)}"
+        )
+
+    # Requested records: (target, method, seed, limit).
+    wanted: dict[tuple[str, str, int, int], tuple[str, str, str]] = {}
+    for s in chosen:
+        for src, tgt in pairs[s]:
+            for seed in seed_list:
+                for lim in limit_list:
+                    k = _limit_key(lim)
+                    wanted[(tgt, f"{s}:{src}", seed, k)] = (s, tgt, src)
+                    wanted[(tgt, "scratch", seed, k)] = ("scratch", tgt, "")
+
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results_path = out_dir / RESULTS_FILE
+    settings_dict = _json_safe(settings.to_dict())
+    failed: list[dict[str, Any]] = []
+    computed = 0
+    summaries: dict[str, dict[str, Any]] = {}
+    with _out_lock(out_dir):
+        recs, damaged = _parse_lines(results_path)
+        if damaged:
+            warnings.warn(
+                f"{results_path}: dropped torn or unreadable lines",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        if force:
+            recs = [r for r in recs if _rec_key(r) not in wanted]
+        if damaged or force:
+            _rewrite_lines(results_path, recs)
+        done: set[tuple[str, str, int, int]] = set()
+        for r in recs:
+            key = _rec_key(r)
+            if key not in wanted:
+                continue
+            src = wanted[key][2]
+            fp = by_name[r["task"]].fingerprint
+            sfp = by_name[src].fingerprint if src else None
+            if (
+                r.get("settings") != settings_dict
+                or r.get("data_fingerprint") != fp
+                or r.get("source_fingerprint") != sfp
+            ):
+                what = "data" if r.get("settings") == settings_dict else "settings"
+                raise ValueError(
+                    f"{results_path} holds {key} computed with other {what} "
+                    f"(stored {r.get('settings')}; now {settings_dict}); pass force "
+                    "(--force) to recompute or use another output directory"
+                )
+            done.add(key)
+        # Group the missing records into jobs (arm, target, source, seed).
+        todo_limits: dict[tuple[str, str, str, int], list[int | None]] = {}
+        for key, (arm, tgt, src) in wanted.items():
+            if key in done:
+                continue
+            lim = None if key[3] == 0 else key[3]
+            todo_limits.setdefault((arm, tgt, src, key[2]), []).append(lim)
+        todo = [
+            TransferJob(
+                arm,
+                tgt,
+                seed,
+                src,
+                tuple(sorted(lims, key=lambda x: -(x or 10**9))),
+            )
+            for (arm, tgt, src, seed), lims in todo_limits.items()
+        ]
+        # Seed-major order: a stopped run leaves complete seeds behind.
+        todo.sort(key=lambda j: (j.seed, j.target, j.arm != "scratch", j.source))
+        n_todo = sum(len(j.limits) for j in todo)
+        if todo:
+            bar = tqdm(
+                total=n_todo, desc="transfer", disable=not progress, file=sys.stderr
+            )
+            runner = Parallel(n_jobs=jobs, return_as="generator_unordered")
+            try:
+                for got in runner(
+                    delayed(run_transfer_job)(
+                        j, by_name[j.target], by_name.get(j.source), settings
+                    )
+                    for j in todo
+                ):
+                    for rec in got:
+                        if rec.get("error"):
+                            failed.append(rec)
+                            _append_line(out_dir / ERRORS_FILE, rec)
+                        else:
+                            _append_line(results_path, rec)
+                            computed += 1
+                            bar.update(1)
+            finally:
+                bar.close()
+        for rec in failed:
+            warnings.warn(
+                f"transfer job {rec['method']} -> {rec['task']} / seed {rec['seed']} "
+                f"failed: {rec['error']}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        recs, _ = _parse_lines(results_path)
+        latest = {_rec_key(r): r for r in recs if _rec_key(r) in wanted}
+        mode_of = {t.name: t.mode for t in tasks}
+        for s in chosen:
+            summary = summarize_transfer(
+                list(latest.values()),
+                s,
+                pairs[s],
+                mode_of,
+                limit_list,
+                seed_list,
+                test,
+                alpha,
+            )
+            summary["settings"] = settings_dict
+            summary["data_dir"] = str(data_dir)
+            files = {"results": RESULTS_FILE, "table": f"table_{s}.txt"}
+            if plots:
+                plot_transfer(summary, out_dir / FIGURES[s])
+                files["figure"] = FIGURES[s]
+            summary["files"] = files
+            summary["run"] = {
+                "records_total": len(wanted),
+                "computed": computed,
+                "skipped": len(done),
+                "failed": len(failed),
+                "errors": [
+                    {k: r.get(k) for k in ("task", "method", "seed", "error")}
+                    for r in failed
+                ],
+                "seconds": time.perf_counter() - t_start,
+            }
+            summary = _json_safe(summary)
+            atomic_write_text(
+                out_dir / f"summary_{s}.json",
+                json.dumps(summary, indent=2, allow_nan=False) + "\n",
+            )
+            atomic_write_text(
+                out_dir / f"table_{s}.txt", format_transfer_tables(summary)
+            )
+            summaries[s] = summary
+    return summaries
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def transfer_main(args: argparse.Namespace) -> int:
+    """``lfd-drake experiment transfer ...``: run, then print the tables (or the
+    summaries as JSON with ``--json``). Returns 1 if some job failed, 2 if OUT is in
+    use by another run or the setting cannot run here, else 0."""
+    try:
+        summaries = run_transfer(
+            args.data,
+            setting=args.setting,
+            limits=args.limits,
+            seeds=args.seeds,
+            out=args.out,
+            jobs=args.jobs,
+            sets=args.sets,
+            modes=args.mode,
+            epochs=args.epochs,
+            eval_every=args.eval_every,
+            latent_dim=args.latent_dim,
+            hmm_restarts=args.hmm_restarts,
+            val_hmm_restarts=args.val_hmm_restarts,
+            lr_scale=args.lr_scale,
+            only_agreeing=args.only_agreeing,
+            test=args.test,
+            alpha=args.alpha,
+            first_seed=args.first_seed,
+            force=args.force,
+            plots=not args.no_plots,
+            progress=not (args.quiet or args.json),
+        )
+    except (RuntimeError, NotImplementedError) as e:  # OUT locked / domain missing
+        print(f"lfd-drake experiment transfer: error: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summaries, indent=2))
+    else:
+        for s in summaries.values():
+            print(format_transfer_tables(s))
+        run = next(iter(summaries.values()))["run"]
+        print(
+            f"{run['computed']} computed, {run['skipped']} reused, "
+            f"{run['failed']} failed; results in {args.out}"
+        )
+    run = next(iter(summaries.values()))["run"]
+    for e in run["errors"]:
+        print(
+            f"error: {e['method']} -> {e['task']} / seed {e['seed']}: {e['error']}",
+            file=sys.stderr,
+        )
+    return 1 if run["failed"] else 0
+
+
+def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``transfer`` to the ``experiment`` sub-parsers."""
+    p = experiment_subparsers.add_parser(
+        "transfer",
+        help="transfer learning between skills / objects / domains (thesis ch. 8)",
+        description=(
+            "Transfer experiments of thesis chapter 8: monitoring accuracy with and "
+            "without transfer at target data limits (the number of the target's "
+            "training positives), per source -> target pair; counts of positive / "
+            "negative / no significant effect per limit (Tables 8.1 / 8.2). "
+            "Resumable: finished records in OUT/results.jsonl are skipped."
+        ),
+    )
+    p.add_argument(
+        "--setting",
+        default="skill",
+        help="skill, object or domain, or several comma-separated (default skill)",
+    )
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset directory")
+    p.add_argument("--out", required=True, metavar="OUT", help="output directory")
+    p.add_argument(
+        "--limits",
+        default="all,10,5,2",
+        help="target training positives: 'all' or counts (default %(default)s)",
+    )
+    p.add_argument(
+        "--seeds", type=int, default=20, help="number of seeds (default %(default)s)"
+    )
+    p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument(
+        "--sets", default=None, help="comma-separated task names (default: all)"
+    )
+    p.add_argument(
+        "--mode", default=None, help="keyframe and/or continuous (default: both)"
+    )
+    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument(
+        "--epochs", type=int, default=None, help="epochs of ours (default 400)"
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=50,
+        help="validation accuracy every N epochs (default %(default)s)",
+    )
+    p.add_argument("--latent-dim", type=int, default=8, help="latent size (default 8)")
+    p.add_argument(
+        "--hmm-restarts", type=int, default=3, help="Baum-Welch restarts (default 3)"
+    )
+    p.add_argument(
+        "--val-hmm-restarts",
+        type=int,
+        default=None,
+        help="restarts of the validation HMMs (default: as --hmm-restarts)",
+    )
+    p.add_argument(
+        "--lr-scale",
+        type=float,
+        default=FINE_TUNE_LR_SCALE,
+        help="fine-tuning learning rate factor of skill transfer (default 0.2)",
+    )
+    p.add_argument(
+        "--test",
+        default="welch",
+        choices=sorted(SIGNIFICANCE_TESTS),
+        help="significance test over seeds (default welch)",
+    )
+    p.add_argument(
+        "--alpha", type=float, default=0.05, help="significance level (default 0.05)"
+    )
+    p.add_argument(
+        "--only-agreeing",
+        action="store_true",
+        help="drop demos whose physics outcome disagreed with their label",
+    )
+    p.add_argument("--force", action="store_true", help="recompute finished records")
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    p.set_defaults(func=transfer_main)
+    return p

@@ -1,0 +1,354 @@
+"""Transfer learning (thesis chapter 8): skill transfer copies Encoder + Decoder and
+fine-tunes at 0.2x the rate, object transfer trains on the union, and the
+``experiment transfer`` runner on a small synthetic dataset.
+
+The dataset has three keyframe sets: box1 open, box1 close and box2 open. Their
+128-D features follow a latent progress s through a fixed random linear map per
+object (box2's map is box1's plus a perturbation); open goes s = 0 -> 1, close
+1 -> 0 through the same object states; near-misses stop halfway or turn back
+(the synthetic demos of the monitoring experiment's tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_experiment_monitoring import _progress_demo
+
+from lfd_drake.dataset import DemoSet
+from lfd_drake.experiments import add_experiment_parser
+from lfd_drake.experiments.monitoring import (
+    JobSpec,
+    MonitoringSettings,
+    load_tasks,
+    run_job,
+    split_indices,
+)
+from lfd_drake.experiments.transfer import (
+    RESULTS_FILE,
+    TransferJob,
+    TransferSettings,
+    make_pairs,
+    run_transfer,
+    run_transfer_job,
+    target_split,
+)
+from lfd_drake.learning.representation import ThesisModel, ThesisModelConfig
+from lfd_drake.learning.transfer import (
+    compare_accuracies,
+    count_effects,
+    limit_demos,
+    object_transfer_demos,
+    parse_limits,
+    skill_transfer_model,
+)
+
+EPOCHS = 20
+EVAL_EVERY = 10
+SETTINGS = {"epochs": EPOCHS, "eval_every": EVAL_EVERY, "hmm_restarts": 1}
+N_POS = 8
+N_NM = 4
+SETS = (("box1", "open"), ("box1", "close"), ("box2", "open"))
+
+
+def make_dataset(directory: Path) -> Path:
+    """The three synthetic keyframe sets under ``directory``."""
+    w_box1 = np.random.default_rng(7).normal(size=(4, 128))
+    maps = {"box1": w_box1, "box2": w_box1 + 0.3 * np.random.default_rng(8).normal(
+        size=(4, 128))}  # fmt: skip
+    for k, (obj, skill) in enumerate(SETS):
+        rng = np.random.default_rng(200 + k)
+        demos = []
+        for i in range(N_POS + N_NM):
+            T = int(rng.integers(5, 9))
+            if i < N_POS:
+                s = np.clip(np.linspace(0, 1, T) + 0.02 * rng.normal(size=T), 0, 1)
+                label, kind = "positive", ""
+            elif i % 2 == 0:
+                s, label, kind = np.linspace(0, 0.5, T), "near_miss", "stops_halfway"
+            else:
+                up = np.linspace(0, 0.8, T - T // 3)
+                s = np.concatenate([up, np.linspace(0.8, 0.1, T // 3)])
+                label, kind = "near_miss", "goes_back"
+            if skill == "close":
+                s = 1.0 - s
+            demos.append(
+                _progress_demo(
+                    rng, maps[obj], s, object=obj, skill=skill, mode="keyframe",
+                    index=i, label=label, kind=kind,
+                )
+            )  # fmt: skip
+        DemoSet.in_dir(directory, obj, skill, "keyframe").extend(demos)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("transfer_demos"))
+
+
+@pytest.fixture(scope="module")
+def tasks(data_dir):
+    return {t.name: t for t in load_tasks(data_dir)}
+
+
+# --------------------------------------------------------------------------- units
+
+
+def test_limits_parse_and_nest():
+    assert parse_limits("all,10, 5,2") == [None, 10, 5, 2]
+    assert parse_limits(["-", 3, "3"]) == [None, 3]
+    for bad in ("0", "x", ""):
+        with pytest.raises(ValueError):
+            parse_limits(bad)
+    assert limit_demos(list("abcdef"), 2) == ["a", "b"]
+    assert limit_demos(list("abc"), 10) == list("abc")
+    assert limit_demos(list("abc"), None) == list("abc")
+    assert object_transfer_demos([1, 2], [3]) == [1, 2, 3]
+    with pytest.raises(ValueError):
+        object_transfer_demos([1], [])
+
+
+def test_target_split_is_the_monitoring_split_with_nested_limits(tasks):
+    task = tasks["box1_close_keyframe"]
+    for seed in range(4):
+        sp = target_split(task, seed)
+        mon = split_indices(N_POS, N_NM, seed, task.name)
+        for k in ("train", "val", "test", "near_miss"):
+            np.testing.assert_array_equal(sp[k], mon[k])
+        # The order is a permutation of the training split; limits take a prefix.
+        assert sorted(sp["order"]) == sorted(sp["train"])
+        two, three = set(sp["order"][:2]), set(sp["order"][:3])
+        assert two < three <= set(sp["train"])
+    orders = {tuple(target_split(task, s)["order"]) for s in range(6)}
+    assert len(orders) > 1
+
+
+def test_make_pairs(tasks):
+    ts = list(tasks.values())
+    assert make_pairs(ts, "skill") == [
+        ("box1_open_keyframe", "box1_close_keyframe"),
+        ("box1_close_keyframe", "box1_open_keyframe"),
+    ]
+    assert make_pairs(ts, "object") == [
+        ("box1_open_keyframe", "box2_open_keyframe"),
+        ("box2_open_keyframe", "box1_open_keyframe"),
+    ]
+    with pytest.raises(ValueError):
+        make_pairs(ts, "domain")
+
+
+def test_compare_accuracies_welch_and_others():
+    a = [0.90, 0.95, 1.00, 0.92]
+    b = [0.50, 0.60, 0.55, 0.58]
+    t = compare_accuracies(a, b)
+    assert t.effect == "positive" and t.p_value < 0.001
+    # Welch's statistic by hand (ddof = 1 variances).
+    va, vb = np.var(a, ddof=1), np.var(b, ddof=1)
+    want = (np.mean(a) - np.mean(b)) / math.sqrt(va / 4 + vb / 4)
+    assert t.statistic == pytest.approx(want)
+    assert t.diff == pytest.approx(np.mean(a) - np.mean(b))
+    assert compare_accuracies(b, a).effect == "negative"
+    close = compare_accuracies([0.8, 0.9, 0.7], [0.85, 0.75, 0.8])
+    assert close.effect == "none" and close.p_value > 0.5
+    # No spread: significant exactly when the means differ.
+    assert compare_accuracies([1.0, 1.0], [1.0, 1.0]).effect == "none"
+    const = compare_accuracies([1.0, 1.0], [0.5, 0.5])
+    assert const.effect == "positive" and const.p_value == 0.0
+    single = compare_accuracies([1.0], [0.0, 0.1])
+    assert single.effect == "none" and single.p_value is None
+    assert compare_accuracies(a, b, test="mannwhitney").p_value == pytest.approx(
+        0.0286, abs=1e-3
+    )  # exact two-sided U test, 4 vs 4 fully separated: 2 / C(8, 4)
+    paired = compare_accuracies([0.6, 0.7, 0.8], [0.5, 0.6, 0.71], test="paired")
+    assert paired.effect == "positive"
+    with pytest.raises(ValueError):
+        compare_accuracies([1, 2], [1], test="paired")
+    with pytest.raises(ValueError):
+        compare_accuracies(a, b, test="ttest")
+    assert count_effects([t, close, const, compare_accuracies(b, a)]) == {
+        "positive": 2,
+        "negative": 1,
+        "none": 1,
+    }
+
+
+# --------------------------------------------------------------------------- models
+
+
+def _config(seed: int, **kw) -> ThesisModelConfig:
+    return ThesisModelConfig.for_mode("keyframe", epochs=EPOCHS, seed=seed, **kw)
+
+
+def test_skill_transfer_copies_encoder_and_decoder_and_fine_tunes_at_0_2x(tasks):
+    source_demos = tasks["box1_open_keyframe"].positives[:4]
+    target_demos = tasks["box1_close_keyframe"].positives[:2]
+    source = ThesisModel(_config(1)).fit(source_demos)
+    cfg = _config(9)
+    new = skill_transfer_model(source, cfg)
+
+    # Before fine-tuning: Encoder and Decoder equal the source's, as copies.
+    for name in ("encoder", "decoder"):
+        a = getattr(source.network_, name).state_dict()
+        b = getattr(new.network_, name).state_dict()
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.equal(a[k], b[k]), k
+            assert a[k].data_ptr() != b[k].data_ptr()
+    # The NSP is not copied: it is the fresh initialisation of the target's seed.
+    fresh = ThesisModel(cfg)._build_network(new.input_dim_, new.action_dim_)
+    for k, v in new.network_.nsp.state_dict().items():
+        assert torch.equal(v, fresh.nsp.state_dict()[k]), k
+        assert not torch.equal(v, source.network_.nsp.state_dict()[k]), k
+    x = target_demos[0][0]
+    np.testing.assert_array_equal(new.transform(x), source.transform(x))
+
+    # Fine-tuning: one Adam group over every parameter at 0.2 x the rate.
+    new.fit(target_demos)
+    groups = new.optimizer_.param_groups
+    assert len(groups) == 1
+    assert groups[0]["lr"] == pytest.approx(0.2 * cfg.lr)
+    assert groups[0]["lr"] == pytest.approx(2e-4)
+    n_params = sum(p.numel() for p in new.network_.parameters())
+    assert sum(p.numel() for p in groups[0]["params"]) == n_params
+    # All modules were trained, starting from the copies; standardization kept.
+    enc_src = source.network_.encoder.state_dict()
+    assert any(
+        not torch.equal(v, enc_src[k])
+        for k, v in new.network_.encoder.state_dict().items()
+    )
+    np.testing.assert_array_equal(new.x_mean_, source.x_mean_)
+    # From scratch: the full rate.
+    scratch = ThesisModel(cfg).fit(target_demos)
+    assert scratch.optimizer_.param_groups[0]["lr"] == pytest.approx(1e-3)
+    with pytest.raises(ValueError, match="lr_scale"):
+        skill_transfer_model(source, cfg, lr_scale=0.0)
+    with pytest.raises(TypeError):
+        skill_transfer_model(object(), cfg)
+
+
+def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
+    settings = TransferSettings(**SETTINGS)
+    tgt, src = tasks["box2_open_keyframe"], tasks["box1_open_keyframe"]
+    obj = run_transfer_job(
+        TransferJob("object", tgt.name, 0, src.name, (None, 2)), tgt, src, settings
+    )
+    assert [r["error"] for r in obj] == [None, None]
+    src_train = split_indices(N_POS, N_NM, 0, src.name)["train"]
+    split = target_split(tgt, 0)
+    for r, n_tgt in zip(obj, (4, 2), strict=True):
+        assert r["source_train_ids"] == [src.positive_ids[i] for i in src_train]
+        assert r["n_source_train"] == 4 and r["n_target_train"] == n_tgt
+        assert r["n_train"] == 4 + n_tgt  # the union
+        assert r["lr"] == pytest.approx(1e-3)
+        assert r["test_ids"] == [tgt.positive_ids[i] for i in split["test"]]
+    assert set(obj[1]["target_train_ids"]) < set(obj[0]["target_train_ids"])
+
+    tgt = tasks["box1_close_keyframe"]
+    skill = run_transfer_job(
+        TransferJob("skill", tgt.name, 0, src.name, (2,)), tgt, src, settings
+    )
+    assert skill[0]["error"] is None
+    assert skill[0]["lr"] == pytest.approx(0.2e-3)
+    assert skill[0]["n_train"] == skill[0]["n_target_train"] == 2
+    assert skill[0]["n_source_train"] == 4
+    for r in (*obj, *skill):
+        assert 0.0 <= r["accuracy"] <= r["optimal_accuracy"] <= 1.0
+
+
+# --------------------------------------------------------------------------- runner
+
+
+@pytest.fixture(scope="module")
+def run(data_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("transfer") / "out"
+    summaries = run_transfer(
+        data_dir, "skill,object", "all,2", seeds=2, out=out, **SETTINGS
+    )
+    return out, summaries
+
+
+def test_experiment_writes_results_tables_and_figures(run, tasks):
+    out, summaries = run
+    assert set(summaries) == {"skill", "object"}
+    lines = [json.loads(s) for s in (out / RESULTS_FILE).read_text().splitlines()]
+    # scratch: 3 targets, skill and object: 2 pairs each; x 2 limits x 2 seeds.
+    assert len(lines) == (3 + 2 + 2) * 2 * 2
+    assert all(r["error"] is None for r in lines)
+    for s, fig in (("skill", "fig8_2_skill.png"), ("object", "fig8_3_object.png")):
+        summ = json.loads((out / f"summary_{s}.json").read_text())
+        assert summ["test"] == "welch" and summ["alpha"] == 0.05
+        assert summ["limits"] == ["all", "2"]
+        assert len(summ["pairs"]) == 2
+        for lim in ("all", "2"):
+            assert sum(summ["counts"]["all"][lim].values()) == 2
+            for p in summ["pairs"]:
+                cell = p["limits"][lim]
+                assert cell["with"]["n"] == cell["without"]["n"] == 2
+                assert cell["n_target_train"] == (4 if lim == "all" else 2)
+                assert cell["test"]["effect"] in ("positive", "negative", "none")
+        table = (out / f"table_{s}.txt").read_text()
+        assert "Welch" in table and "Positive transfer" in table
+        assert "box1_open -> " in table
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # Without transfer at limit "all" is the monitoring experiment's "ours".
+    task = tasks["box1_close_keyframe"]
+    mon = run_job(
+        JobSpec(task.name, "ours", 1),
+        task,
+        MonitoringSettings(epochs=EPOCHS, eval_every=EVAL_EVERY, hmm_restarts=1),
+    )
+    mine = next(
+        r
+        for r in lines
+        if r["task"] == task.name
+        and r["method"] == "scratch"
+        and r["seed"] == 1
+        and r["limit"] is None
+    )
+    assert mine["accuracy"] == mon["accuracy"]
+    assert mine["best_epoch"] == mon["best_epoch"]
+
+
+def test_experiment_resumes_and_cli(run, data_dir, capsys):
+    out, _ = run
+    n_lines = len((out / RESULTS_FILE).read_text().splitlines())
+    again = run_transfer(data_dir, "object", "all,2", seeds=2, out=out, **SETTINGS)
+    assert again["object"]["run"]["computed"] == 0
+    assert again["object"]["run"]["skipped"] == (2 + 2) * 2 * 2
+    assert len((out / RESULTS_FILE).read_text().splitlines()) == n_lines
+    with pytest.raises(ValueError, match="other settings"):
+        run_transfer(data_dir, "object", "2", seeds=1, out=out, epochs=EPOCHS + 1)
+
+    parser = argparse.ArgumentParser()
+    add_experiment_parser(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(
+        [
+            "experiment", "transfer", "--setting", "skill", "--data", str(data_dir),
+            "--out", str(out), "--limits", "all,2", "--seeds", "2", "--epochs",
+            str(EPOCHS), "--eval-every", str(EVAL_EVERY), "--hmm-restarts", "1",
+            "--json",
+        ]
+    )  # fmt: skip
+    assert args.func(args) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["skill"]["run"]["computed"] == 0
+    assert (
+        printed["skill"]["counts"]["all"]["2"]
+        == json.loads((out / "summary_skill.json").read_text())["counts"]["all"]["2"]
+    )
+
+    # The domain setting says what it is missing instead of running.
+    args = parser.parse_args(
+        ["experiment", "transfer", "--setting", "domain", "--data", str(data_dir),
+         "--out", str(out)]
+    )  # fmt: skip
+    assert args.func(args) == 2
+    assert "domain setting" in capsys.readouterr().err
