@@ -64,6 +64,7 @@ __all__ = [
     "JobResult",
     "add_backend_arguments",
     "backend_options",
+    "backend_session",
     "choose_backend",
     "iter_jobs",
     "read_journal",
@@ -334,6 +335,28 @@ def _ray_session(workers: int, address: str | None) -> Iterator[None]:
     finally:
         if started:
             ray.shutdown()
+
+
+@contextlib.contextmanager
+def backend_session(
+    backend: str = "serial", workers: int = 1, address: str | None = None
+) -> Iterator[None]:
+    """Keeps a backend up across several :func:`run_jobs` calls (e.g. one per
+    episode), so workers and their :func:`worker_cache` survive between calls.
+
+    ``ray``: initialises Ray once (a local instance with ``address=None``) and shuts
+    it down at the end if it started it; the calls inside reuse it. ``local``: the
+    loky pool already lives on between calls (:data:`LOCAL_IDLE_TIMEOUT`); this
+    starts it now. ``serial``: nothing to do.
+    """
+    backend = choose_backend(backend, int(workers), address)
+    if backend == "ray":
+        with _ray_session(int(workers), address):
+            yield
+        return
+    if backend == "local":
+        _local_executor(int(workers))
+    yield
 
 
 def _run_ray(
