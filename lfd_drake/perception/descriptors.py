@@ -32,9 +32,11 @@ recognition and pose estimation", SIBGRAPI 2016), shape part, 512 bins as PCL's
 
 * the *global reference frame*: the centroid and the eigenvectors of the covariance
   of the points; ``x`` along the largest-eigenvalue eigenvector, ``z`` along the
-  smallest, ``y = z x x``. The paper leaves the eigenvectors' signs open; here each
-  of ``x`` and ``z`` points to the side with the positive third moment (skewness)
-  of the coordinates along it, so the frame is unique for a generic shape;
+  smallest, ``y = z x x``. The paper leaves the eigenvectors' signs open; here the
+  two axes along which the points are most skewed point to their positive third
+  moment and the third axis completes a right-handed frame (a sign read off a
+  nearly symmetric axis, such as a box's width, would flip between two samplings
+  of the same object), so the frame is unique for a generic shape;
 * the points in that frame are scaled by their largest absolute coordinate into the
   cube ``[-1, 1]^3``, split into 8 x 8 x 8 cells; each point adds to the cells
   around it with trilinear weights (PCL's default interpolation); the grid is
@@ -185,19 +187,27 @@ def vfh(
 def gasd_reference_frame(points: np.ndarray) -> np.ndarray:
     """GASD's global reference frame ``X_WG`` (4x4) of a cloud (see the module doc).
 
-    Columns of the rotation: ``x`` (largest variance), ``y = z x x``, ``z``
-    (smallest variance); origin at the centroid. Signs: positive third moment
-    along ``x`` and ``z``.
+    Columns of the rotation: ``x`` (largest variance), ``y``, ``z`` (smallest
+    variance), right-handed; origin at the centroid. Signs: positive third
+    moment along the two most skewed axes.
     """
     P = as_points(points)
     c = P.mean(axis=0)
     Q = P - c
     _, vecs = np.linalg.eigh(Q.T @ Q / len(Q))
-    x, z = vecs[:, 2].copy(), vecs[:, 0].copy()
-    for axis in (x, z):
-        if np.sum((Q @ axis) ** 3) < 0:
-            axis *= -1.0
-    y = np.cross(z, x)
+    E = vecs[:, ::-1].copy()  # columns x (largest variance), y, z (smallest)
+    L = Q @ E
+    skew = np.mean(L**3, axis=0) / np.maximum(np.std(L, axis=0), 1e-12) ** 3
+    # The two most skewed axes point to their positive third moment; the third
+    # completes a right-handed frame (a sign read off a near-symmetric axis
+    # would flip between two samplings of the same shape).
+    order = np.argsort(-np.abs(skew))
+    for i in order[:2]:
+        if skew[i] < 0:
+            E[:, i] *= -1.0
+    if np.linalg.det(E) < 0:
+        E[:, order[2]] *= -1.0
+    x, y, z = E.T
     X = np.eye(4)
     X[:3, :3] = np.stack([x, y, z], axis=1)
     X[:3, 3] = c
