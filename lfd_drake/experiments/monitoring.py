@@ -192,6 +192,7 @@ def load_tasks(
     *,
     only_agreeing: bool = False,
     min_frames: int = 2,
+    features: str = "pcae",
 ) -> list[TaskData]:
     """Read the dataset directory into one :class:`TaskData` per set (Table 5.1 order).
 
@@ -200,8 +201,27 @@ def load_tasks(
     outcome disagreed with their label. Demos with fewer than ``min_frames``
     observed frames are dropped. Unreadable files / demos are warned about and
     skipped (see :mod:`lfd_drake.dataset`).
+
+    ``features``: the perceptual features to learn from (thesis 6.2): ``"pcae"``
+    (stored with the demos), or ``"vfh"``, ``"gasd"``, ``"rgb"`` from the side-car
+    files of ``lfd-drake dataset features`` (:mod:`lfd_drake.dataset_features`);
+    frames the re-rendered segmentation missed are dropped for the cloud
+    descriptors. Without ``sets``, a set with no side-car file is skipped with a
+    warning; a named set's missing side-car or demo is a ``ValueError`` naming it.
     """
     from lfd_drake.dataset import DatasetFileError, load_dataset
+    from lfd_drake.dataset_features import (
+        FEATURE_KINDS,
+        features_path,
+        load_feature_kind,
+        read_sidecar,
+    )
+
+    if features not in FEATURE_KINDS:
+        raise ValueError(
+            f"features must be one of {list(FEATURE_KINDS)}, got {features!r}"
+        )
+    sidecars: dict[tuple[str, str, str], dict] = {}
 
     errors: list[DatasetFileError] = []
     demos = load_dataset(data_dir, clouds=False, errors=errors)
@@ -210,13 +230,35 @@ def load_tasks(
     grouped: dict[tuple[str, str, str], dict[str, list[Any]]] = {}
     dropped = 0
     for d in demos:
+        if features == "pcae":
+            x, valid = d.features_valid(), ~np.asarray(d.no_observation, bool)
+        else:
+            name = "_".join(d.set_key)
+            if sets is not None and name not in {s.strip() for s in sets}:
+                continue
+            if d.set_key not in sidecars:
+                side = features_path(data_dir, d.set_key)
+                if sets is None and not side.exists():
+                    warnings.warn(
+                        f"{side}: no {features} features; set {name} skipped",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+                    sidecars[d.set_key] = {}
+                else:
+                    sidecars[d.set_key] = {"recs": read_sidecar(side)}
+            if not sidecars[d.set_key]:
+                continue
+            x, valid = load_feature_kind(
+                data_dir, d, features, sidecars[d.set_key]["recs"]
+            )
         g = grouped.setdefault(
             d.set_key, {"pos": [], "pos_ids": [], "nm": [], "nm_ids": []}
         )
-        if d.n_valid < min_frames or (only_agreeing and not d.label_agrees):
+        if int(valid.sum()) < min_frames or (only_agreeing and not d.label_agrees):
             dropped += 1
             continue
-        pair = (d.features_valid(), np.asarray(d.actions_valid(), dtype=np.float64))
+        pair = (x, np.asarray(d.action, dtype=np.float64)[valid])
         if d.label == "positive":
             g["pos"].append(pair)
             g["pos_ids"].append(int(d.demo_index))
@@ -1093,6 +1135,7 @@ def run_monitoring(
     hmm_restarts: int = 3,
     val_hmm_restarts: int | None = None,
     only_agreeing: bool = False,
+    features: str = "pcae",
     first_seed: int = 0,
     force: bool = False,
     plots: bool = True,
@@ -1115,6 +1158,8 @@ def run_monitoring(
         latent_dim: latent size of every method.
         hmm_restarts / val_hmm_restarts: see :class:`MonitoringSettings`.
         only_agreeing: drop demos whose physics outcome disagreed with the label.
+        features: perceptual features, ``pcae`` / ``vfh`` / ``gasd`` / ``rgb`` (see
+            :func:`load_tasks`); use one ``out`` per kind.
         force: recompute the requested jobs even if ``results.jsonl`` has them.
         plots: write the figures; ``plot_latent_space``: also Figure 6.5.
         progress: show a tqdm progress bar (stderr).
@@ -1145,7 +1190,7 @@ def run_monitoring(
     )
     if isinstance(sets, str):
         sets = [s for s in sets.split(",") if s.strip()]
-    tasks = load_tasks(data_dir, sets, only_agreeing=only_agreeing)
+    tasks = load_tasks(data_dir, sets, only_agreeing=only_agreeing, features=features)
     by_name = {t.name: t for t in tasks}
     specs = [
         JobSpec(t.name, m, s)
@@ -1235,6 +1280,7 @@ def run_monitoring(
         )
         summary["settings"] = settings_dict
         summary["data_dir"] = str(data_dir)
+        summary["features"] = features
         files = {"results": RESULTS_FILE, "table": TABLE_FILE}
         if plots:
             plot_task_bars(summary, out_dir / FIG_NORMAL, "normal")
@@ -1286,6 +1332,7 @@ def _run_from_args(args: argparse.Namespace) -> dict[str, Any]:
         hmm_restarts=args.hmm_restarts,
         val_hmm_restarts=args.val_hmm_restarts,
         only_agreeing=args.only_agreeing,
+        features=args.features,
         first_seed=args.first_seed,
         force=args.force,
         plots=not args.no_plots,
@@ -1375,6 +1422,13 @@ def register_monitoring(experiment_subparsers: Any) -> argparse.ArgumentParser:
         "--only-agreeing",
         action="store_true",
         help="drop demos whose physics outcome disagreed with their label",
+    )
+    p.add_argument(
+        "--features",
+        default="pcae",
+        choices=("pcae", "vfh", "gasd", "rgb"),
+        help="perceptual features (thesis 6.2); vfh / gasd / rgb need `lfd-drake "
+        "dataset features DIR` first (default %(default)s)",
     )
     p.add_argument(
         "--force", action="store_true", help="recompute finished (task, method, seed)"
