@@ -161,3 +161,95 @@ def test_rgb_extractor_loads_offline_and_is_deterministic(scene, monkeypatch, tm
     assert np.abs(cnn.transform(image[::-1].copy()) - a).mean() > 0.01
     with pytest.raises(ValueError, match="uint8"):
         cnn.transform(image.astype(np.float32))
+
+
+# ------------------------------------------------------------- dataset features
+
+
+def _rendered_demo():
+    """A 3-frame demo of box1 at rest with the lid at 0, 0.7 and 1.4 rad (the Panda
+    at home): what the re-rendering needs is the stored configuration."""
+    from lfd_drake import DIAGRAMS_DIR
+    from lfd_drake.dataset import Demonstration
+    from lfd_drake.scenario import DumpScenario, LoadScenario
+
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    X_WO = np.eye(4)
+    X_WO[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    X_WO[:3, 3] = [0.5, 0.0, 0.0]
+    T = 3
+    q = np.tile(np.r_[scenario.robot.home_q, 0.0, 0.0], (T, 1))
+    return Demonstration(
+        object="box1",
+        skill="open",
+        mode="keyframe",
+        label="positive",
+        teacher="careful",
+        teacher_seed=0,
+        demo_index=0,
+        final_opening=1.4,
+        max_opening=1.4,
+        object_displacement=0.0,
+        success=True,
+        label_agrees=True,
+        scenario_yaml=DumpScenario(scenario),
+        params={"true_X_WO": X_WO.tolist()},
+        time=np.arange(T, dtype=float),
+        q=q,
+        X_WE=np.tile(np.eye(4), (T, 1, 1)),
+        X_WO=np.tile(X_WO, (T, 1, 1)),
+        action=np.tile([0.0, 0, 0, 1, 0, 0, 0], (T, 1)),
+        features=np.zeros((T, 128), np.float32),
+        no_observation=np.zeros(T, bool),
+        lid_angle_true=np.array([0.0, 0.7, 1.4]),
+    )
+
+
+def test_dataset_features_rerender_resume_and_load(tmp_path):
+    from lfd_drake.dataset import DemoSet
+    from lfd_drake.dataset_features import (
+        compute_dataset_features,
+        features_path,
+        load_feature_kind,
+        read_sidecar,
+    )
+    from lfd_drake.experiments.monitoring import load_tasks
+
+    demo = _rendered_demo()
+    DemoSet.in_dir(tmp_path, "box1", "open", "keyframe").append(demo)
+    before = (tmp_path / "box1_open_keyframe.h5").read_bytes()
+    s = compute_dataset_features(tmp_path, "vfh,gasd", progress=False)
+    st = s["sets"]["box1_open_keyframe"]
+    assert (st["computed"], st["frames"], st["observed_rate"]) == (1, 3, 1.0)
+    path = features_path(tmp_path, demo.set_key)
+    rec = read_sidecar(path)[0]
+    assert rec["features_vfh"].shape == (3, 308) and rec["features_gasd"].shape == (
+        3,
+        512,
+    )
+    # The lid's opening changes the descriptors.
+    g = rec["features_gasd"]
+    assert np.abs(g[2] - g[0]).sum() > 0.3
+    # The stored set is untouched; a re-run resumes (nothing recomputed) ...
+    assert (tmp_path / "box1_open_keyframe.h5").read_bytes() == before
+    again = compute_dataset_features(tmp_path, "gasd", progress=False)
+    assert again["sets"]["box1_open_keyframe"]["skipped"] == 1
+    x, valid = load_feature_kind(tmp_path, demo, "gasd")
+    np.testing.assert_array_equal(x, g)
+    assert valid.all()
+    tasks = load_tasks(tmp_path, features="gasd", min_frames=2)
+    np.testing.assert_array_equal(tasks[0].positives[0][0], g)
+    # ... and a kind not computed yet is a clear error naming the side-car.
+    with pytest.raises(ValueError, match=r"features_rgb.*dataset features"):
+        load_feature_kind(tmp_path, demo, "rgb")
+    with pytest.raises(ValueError, match="kinds"):
+        compute_dataset_features(tmp_path, "sift", progress=False)
+    # Side-cars of other data are refused, never silently replaced.
+    import dataclasses
+
+    moved = dataclasses.replace(demo, time=demo.time + 1.0)
+    DemoSet.in_dir(tmp_path, "box1", "open", "keyframe").append(moved, overwrite=True)
+    with pytest.raises(ValueError, match="other data.*--overwrite"):
+        compute_dataset_features(tmp_path, "gasd", progress=False)
+    with pytest.raises(ValueError, match="stale"):
+        load_feature_kind(tmp_path, moved, "gasd")
