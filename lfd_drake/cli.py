@@ -56,15 +56,31 @@ def _add_replay(sub) -> None:
 
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
-    p.add_argument("what", choices=["station", "perception"])
+    p.add_argument("what", choices=["station", "perception", "rollouts", "train"])
     p.add_argument("--scenario", default=str(DIAGRAMS_DIR / "box1.scenario.yaml"))
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--views", type=int, default=16, help="perception: views each")
     p.add_argument("--pcae", default=None, help="perception: PCAE weights file")
     p.add_argument(
-        "--cores", type=int, default=1, help="pin to this many cores (0: no pinning)"
+        "--cores",
+        type=int,
+        default=None,
+        help="pin to this many cores (0: no pinning; default 1, rollouts: 0)",
     )
+    g = p.add_argument_group("rollouts / train")
+    g.add_argument("--workers", default="1,2", help="rollouts: worker counts, 1,2")
+    g.add_argument("--backend", choices=["local", "ray"], default="local")
+    g.add_argument("--address", default=None, help="ray: auto or HOST:PORT")
+    g.add_argument("--rollouts", type=int, default=8, help="rollouts per count")
+    g.add_argument("--method", default="ours", help="rollouts: goal model")
+    g.add_argument("--data", default=None, help="dataset dir (default data/standard)")
+    g.add_argument("--demos", type=int, default=None, help="3 rollouts, 20 train")
+    g.add_argument("--epochs", type=int, default=None, help="20 rollouts, 400 train")
+    g.add_argument(
+        "--duration", type=float, default=None, help="rollouts: DMP duration [s]"
+    )
+    g.add_argument("--settle", type=float, default=1.5, help="rollouts: [s]")
     p.add_argument("--json", action="store_true")
 
     def run(args):
@@ -111,9 +127,11 @@ def _add_record(sub) -> None:
     p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
     p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
     p.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
-    p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--out", required=True)
+    from lfd_drake.execution import add_backend_arguments
+
+    add_backend_arguments(p)
 
     def run(args):
         from lfd_drake.recorder import record_main

@@ -1316,7 +1316,13 @@ def plot_lid_angles(
     if success_angle is not None:
         ax.axhline(success_angle, color="k", lw=0.8, ls=":", label="success threshold")
     ax.set_xlabel("time since the first frame [s]")
-    ax.set_ylabel("lid angle (ground truth) [rad]")
+    from lfd_drake.scripted import DRAWER_GEOMETRY
+
+    drawer = object in DRAWER_GEOMETRY
+    ax.set_ylabel(
+        f"{'drawer opening' if drawer else 'lid angle'} (ground truth) "
+        f"[{'m' if drawer else 'rad'}]"
+    )
     n_pos = sum(d.label == "positive" for d in demos)
     ax.set_title(
         f"{object} {skill} ({mode}): {n_pos} positives, "
@@ -1344,9 +1350,9 @@ def plot_lid_angles(
 
 def plot_main(args: argparse.Namespace) -> int:
     """``lfd-drake dataset plot DIR --object O --skill S --mode M --out PNG``."""
-    from lfd_drake.teachers import CLOSE_SUCCESS_ANGLE, OPEN_SUCCESS_ANGLE
+    from lfd_drake.teachers import SuccessThreshold
 
-    threshold = OPEN_SUCCESS_ANGLE if args.skill == "open" else CLOSE_SUCCESS_ANGLE
+    threshold = SuccessThreshold(args.skill, args.object)
     result = plot_lid_angles(
         args.dir,
         args.object,
@@ -1383,10 +1389,12 @@ def add_dataset_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     b.add_argument("spec", metavar="SPEC", help="e.g. datasets/standard.yaml")
     b.add_argument("--out", required=True, help="dataset directory")
-    b.add_argument("--jobs", type=int, default=1, help="parallel processes")
     b.add_argument("--replays", action="store_true", help="save Meshcat replays")
     b.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
     b.add_argument("--overwrite", action="store_true", help="re-record existing demos")
+    from lfd_drake.execution import add_backend_arguments
+
+    add_backend_arguments(b)
     b.set_defaults(func=_build)
     pl = dsub.add_parser("plot", help="lid angle over time of one set (PNG)")
     pl.add_argument("dir", metavar="DIR")

@@ -93,6 +93,16 @@ def _default_scenario(object_name: str) -> Path:
     return DIAGRAMS_DIR / f"{object_name}.scenario.yaml"
 
 
+def ExtendsDefinition(stored: DatasetSpec, spec: DatasetSpec) -> bool:
+    """Whether ``spec`` keeps every set of ``stored`` as it is (same seed) and
+    only adds sets: then recording ``spec`` into ``stored``'s directory resumes
+    the old sets and records the new ones, rewriting nothing."""
+    new = {(s.object, s.skill, s.mode): s for s in spec.sets}
+    return stored.seed == spec.seed and all(
+        new.get((s.object, s.skill, s.mode)) == s for s in stored.sets
+    )
+
+
 def JobsFromSpec(
     spec: DatasetSpec,
     *,
@@ -120,16 +130,24 @@ def JobsFromSpec(
 
 
 def build_main(args) -> int:
-    """``lfd-drake dataset build SPEC --out DIR [--jobs J] [--replays]``."""
+    """``lfd-drake dataset build SPEC --out DIR [--workers J] [--backend B]
+    [--address A] [--replays]``."""
     from lfd_drake.dataset import summarize
+    from lfd_drake.execution import backend_options
 
     spec = LoadDatasetSpec(args.spec)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    # The definition travels with the data; a different one is not mixed in.
+    # The definition travels with the data; a different one is not mixed in
+    # (one that only adds sets is: the old sets resume, the new ones are recorded).
     stored = out / "dataset.yaml"
     text = Path(args.spec).read_text()
-    if stored.exists() and stored.read_text() != text and not args.overwrite:
+    if (
+        stored.exists()
+        and stored.read_text() != text
+        and not args.overwrite
+        and not ExtendsDefinition(LoadDatasetSpec(stored), spec)
+    ):
         raise FileExistsError(
             f"{stored} holds a different dataset definition than {args.spec}; "
             "use another --out (or --overwrite to re-record)"
@@ -141,9 +159,18 @@ def build_main(args) -> int:
         pcae_path=args.pcae,
     )
     t = time.time()
-    summary = RecordSet(out, jobs, n_jobs=args.jobs, overwrite=args.overwrite)
+    opts = backend_options(args)
+    summary = RecordSet(
+        out,
+        jobs,
+        n_jobs=opts["workers"],
+        backend=opts["backend"],
+        address=opts["address"],
+        overwrite=args.overwrite,
+    )
     summary["seconds"] = round(time.time() - t, 1)
-    summary["jobs"] = int(args.jobs)
+    summary["jobs"] = opts["workers"]
+    summary["backend"] = opts["backend"]
     summary["sets"] = [
         {"set": f"{r.object} {r.skill} {r.mode}", "counts": r.counts}
         for r in summarize(out)

@@ -1,12 +1,12 @@
 """Recording demonstrations: teachers -> simulation -> perception -> dataset.
 
 ``lfd-drake record --object box1 --skill close --mode keyframe --positives N
---near-misses N --teachers 3 --seed S --out DIR [--jobs J]`` runs simulated
-teachers (:mod:`lfd_drake.teachers`) through the station with the perception chain
-in the loop, samples what the robot perceives at the teacher's keyframes (keyframe
-mode) or at a fixed rate (continuous mode, default 10 Hz), labels each recording by
-physics and appends it to ``DIR/{object}_{skill}_{mode}.h5``
-(:mod:`lfd_drake.dataset`).
+--near-misses N --teachers 3 --seed S --out DIR [--workers J] [--backend B]``
+runs simulated teachers (:mod:`lfd_drake.teachers`) through the station with the
+perception chain in the loop (in parallel through :mod:`lfd_drake.execution`),
+samples what the robot perceives at the teacher's keyframes (keyframe mode) or at
+a fixed rate (continuous mode, default 10 Hz), labels each recording by physics and
+appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.dataset`).
 
 Re-running resumes: demonstrations already in the file are skipped (never
 overwritten unless ``--overwrite``). Demo indices are ``2 i`` for the i-th
@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from lfd_drake import DIAGRAMS_DIR
 
@@ -74,13 +73,13 @@ def MakeJobs(
 ) -> list[RecordJob]:
     """The jobs of one set: teacher ``i % teachers`` gives demo ``i``; near-miss
     kinds cycle through the skill's kinds."""
-    from lfd_drake.teachers import NEAR_MISS_KINDS, TEACHER_STYLES
+    from lfd_drake.teachers import TEACHER_STYLES, NearMissKinds
 
     styles = sorted(TEACHER_STYLES)
     if not 1 <= teachers <= len(styles):
         raise ValueError(f"--teachers must be in 1..{len(styles)}, got {teachers}")
     scenario_file = scenario_file or str(DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
-    kinds = sorted(NEAR_MISS_KINDS[skill])
+    kinds = sorted(NearMissKinds(object_name, skill))
     jobs = []
     for label, count in (("positive", positives), ("near_miss", near_misses)):
         for i in range(count):
@@ -206,54 +205,80 @@ def RecordSet(
     jobs: list[RecordJob],
     *,
     n_jobs: int = 1,
+    backend: str | None = None,
+    address: str | None = None,
     overwrite: bool = False,
     progress: bool = True,
     batch: int = 8,
 ) -> dict:
     """Records the jobs not yet in their set file; appends in batches (atomic).
 
+    The demos are recorded by :func:`lfd_drake.execution.run_jobs` (``backend``:
+    ``serial`` / ``local`` / ``ray``; None: ``local`` if ``n_jobs`` > 1, ``ray``
+    with an ``address``, else ``serial``; ``n_jobs``: the workers), and stored
+    ``batch`` at a time per set as they come in (a demo is stored once; what was
+    stored survives an interruption).
+
     Returns counts: ``recorded``, ``skipped`` (already there), ``failed`` (with
-    the reasons).
+    the reasons: demo, seed and error; a crashed worker fails only its demo).
     """
-    from joblib import Parallel, delayed
-
     from lfd_drake.dataset import DemoSet
+    from lfd_drake.execution import Job, choose_backend, iter_jobs
 
+    backend = choose_backend(backend, int(n_jobs), address)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     by_set: dict = {}
     for job in jobs:
         by_set.setdefault((job.object_name, job.skill, job.mode), []).append(job)
     summary = {"recorded": 0, "skipped": 0, "failed": []}
-    for (obj, skill, mode), set_jobs in by_set.items():
-        demo_set = DemoSet.in_dir(out_dir, obj, skill, mode)
+    demo_sets: dict = {}
+    work: list = []
+    set_of: dict[str, tuple] = {}
+    for set_key, set_jobs in by_set.items():
+        demo_sets[set_key] = demo_set = DemoSet.in_dir(out_dir, *set_key)
         have = set(demo_set.existing_indices())
         todo = [j for j in set_jobs if overwrite or j.demo_index not in have]
         summary["skipped"] += len(set_jobs) - len(todo)
-        bar = tqdm(
-            total=len(todo), desc=f"record {obj} {skill} {mode}", disable=not progress
-        )
-        for start in range(0, len(todo), batch):
-            chunk = todo[start : start + batch]
-            results = Parallel(n_jobs=n_jobs)(delayed(_safe_record)(j) for j in chunk)
-            good = [r for r in results if not isinstance(r, str)]
-            summary["failed"] += [r for r in results if isinstance(r, str)]
-            if good:
-                demo_set.extend(good, overwrite=overwrite)
+        for j in todo:
+            key = f"{j.object_name} {j.skill} {j.mode} #{j.demo_index}"
+            work.append(Job(key, RecordOne, {"job": j}, seed=j.teacher_seed))
+            set_of[key] = set_key
+    waiting: dict = {k: [] for k in by_set}
+
+    def store(set_key) -> None:
+        good = waiting[set_key]
+        if good:
+            demo_sets[set_key].extend(good, overwrite=overwrite)
             summary["recorded"] += len(good)
-            bar.update(len(chunk))
-        bar.close()
+            waiting[set_key] = []
+
+    desc = "record " + (
+        " ".join(*by_set) if len(by_set) == 1 else f"{len(by_set)} sets"
+    )
+    try:
+        for r in iter_jobs(
+            work,
+            backend=backend,
+            workers=int(n_jobs),
+            address=address,
+            progress=desc if progress else False,
+        ):
+            if r.ok:
+                waiting[set_of[r.key]].append(r.value)
+                if len(waiting[set_of[r.key]]) >= batch:
+                    store(set_of[r.key])
+            else:
+                summary["failed"].append(f"{r.key} (seed {r.seed}): {r.error}")
+    finally:
+        for set_key in by_set:
+            store(set_key)
     return summary
 
 
-def _safe_record(job: RecordJob):
-    try:
-        return RecordOne(job)
-    except Exception as e:  # noqa: BLE001 - reported per job, the rest go on
-        return f"{job.object_name} {job.skill} {job.mode} #{job.demo_index}: {e}"
-
-
 def record_main(args) -> int:
+    from lfd_drake.execution import backend_options
+
     modes = args.mode.split(",")
     objects = args.object.split(",")
     skills = args.skill.split(",")
@@ -277,7 +302,15 @@ def record_main(args) -> int:
                     pcae_path=args.pcae,
                 )
     t = time.time()
-    summary = RecordSet(args.out, jobs, n_jobs=args.jobs, overwrite=args.overwrite)
+    opts = backend_options(args)
+    summary = RecordSet(
+        args.out,
+        jobs,
+        n_jobs=opts["workers"],
+        backend=opts["backend"],
+        address=opts["address"],
+        overwrite=args.overwrite,
+    )
     summary["seconds"] = round(time.time() - t, 1)
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
