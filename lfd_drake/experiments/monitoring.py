@@ -57,7 +57,11 @@ Outputs under ``OUT``:
   ``fig6_4_ablation.png`` with ``ablation``; ``fig6_5_latent.png`` with
   ``plot_latent``.
 
-Heavy libraries (torch, hmmlearn, joblib, matplotlib) are imported when needed, so
+Jobs run through :mod:`lfd_drake.execution` (``--backend serial|local|ray``,
+``--workers N``, ``--address`` for a Ray cluster); a job whose worker crashes is
+recorded as failed, the rest complete.
+
+Heavy libraries (torch, hmmlearn, ray, matplotlib) are imported when needed, so
 that importing this module for the CLI parser is cheap. No Drake here.
 """
 
@@ -479,24 +483,12 @@ class JobSpec:
 # --------------------------------------------------------------------------- one job
 
 
-@contextlib.contextmanager
-def _single_thread() -> Iterator[None]:
-    """torch, BLAS and OpenMP limited to one thread (restored afterwards)."""
-    import torch
+def _single_thread() -> contextlib.AbstractContextManager[None]:
+    """torch, BLAS and OpenMP limited to one thread (restored afterwards); see
+    :func:`lfd_drake.execution.single_thread`."""
+    from lfd_drake.execution import single_thread
 
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        try:
-            from threadpoolctl import threadpool_limits
-        except ImportError:  # pragma: no cover - threadpoolctl ships with sklearn
-            limits: Any = contextlib.nullcontext()
-        else:
-            limits = threadpool_limits(limits=1)
-        with limits:
-            yield
-    finally:
-        torch.set_num_threads(prev)
+    return single_thread()
 
 
 def _make_rep(method: str, mode: str, seed: int, settings: MonitoringSettings) -> Any:
@@ -1055,22 +1047,41 @@ def plot_latent(
     settings: MonitoringSettings,
     path: Path,
     jobs: int = 1,
+    *,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> None:
     """Figure 6.5: 2-D latents of every positive frame of the open tasks (keyframe
     ones if any), one row per task and one column per method, coloured by the
     frame's normalised position in its demonstration (0 first, 1 last). Each method
-    is trained with latent size 2 on the training demos of ``seed``'s split."""
-    from joblib import Parallel, delayed
+    is trained with latent size 2 on the training demos of ``seed``'s split.
+    ``jobs`` / ``backend`` / ``address``: see :func:`lfd_drake.execution.run_jobs`."""
     from matplotlib.figure import Figure
+
+    from lfd_drake.execution import Job, choose_backend, run_jobs
 
     chosen = [t for t in tasks if t.skill == "open" and t.mode == "keyframe"]
     chosen = chosen or [t for t in tasks if t.skill == "open"] or list(tasks[:1])
     base = [m for m in methods if ":" not in m] or list(methods[:1])
     work = [(t, m) for t in chosen for m in base]
-    results = Parallel(n_jobs=jobs)(
-        delayed(_latent_job)(t, m, seed, settings) for t, m in work
+    results = run_jobs(
+        [
+            Job(
+                f"latent/{t.name}/{m}",
+                _latent_job,
+                dict(task=t, method=m, seed=seed, settings=settings),
+                seed=seed,
+            )
+            for t, m in work
+        ],
+        backend=choose_backend(backend, jobs, address),
+        workers=jobs,
+        address=address,
     )
-    got = {(r["task"], r["method"]): r["latents"] for r in results}
+    for r in results:
+        if not r.ok:
+            raise RuntimeError(f"latent plot: job {r.key} failed: {r.error}")
+    got = {(r.value["task"], r.value["method"]): r.value["latents"] for r in results}
     fig = Figure(
         figsize=(3.2 * len(base) + 1.2, 3.0 * len(chosen) + 0.6), layout="constrained"
     )
@@ -1141,6 +1152,8 @@ def run_monitoring(
     plots: bool = True,
     plot_latent_space: bool = False,
     progress: bool = False,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run the monitoring experiment (see the module docstring) and write ``out``.
 
@@ -1150,7 +1163,7 @@ def run_monitoring(
             a comma-separated string).
         seeds: a count N (seeds ``first_seed .. first_seed + N - 1``) or a list.
         out: output directory (created).
-        jobs: parallel worker processes (joblib); each job is single-threaded.
+        jobs: parallel workers; each job is single-threaded.
         ablation: add the ablation variants of "ours" (thesis 6.3).
         sets: task names to run (default all sets in ``data_dir``).
         epochs: training epochs of "ours" (``None``: the thesis's 400).
@@ -1163,6 +1176,9 @@ def run_monitoring(
         force: recompute the requested jobs even if ``results.jsonl`` has them.
         plots: write the figures; ``plot_latent_space``: also Figure 6.5.
         progress: show a tqdm progress bar (stderr).
+        backend / address: where jobs run (:func:`lfd_drake.execution.run_jobs`;
+            default ``local`` if ``jobs`` > 1, ``ray`` with an address, else
+            ``serial``). A crashed worker fails only its job.
 
     Returns the summary (also written to ``out/summary.json``), with ``run``:
     ``computed`` / ``skipped`` / ``failed`` job counts, ``seconds``, ``errors``.
@@ -1170,14 +1186,13 @@ def run_monitoring(
     Raises ``ValueError`` if ``results.jsonl`` holds a requested job computed with
     other settings or data (use ``force`` or another ``out``).
     """
-    from joblib import Parallel, delayed
-    from tqdm import tqdm
-
+    from lfd_drake.execution import Job, choose_backend, iter_jobs
     from lfd_drake.learning.representation import ThesisModelConfig
 
     t_start = time.perf_counter()
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
+    backend = choose_backend(backend, int(jobs), address)
     method_list = expand_methods(methods, ablation)
     seed_list = _resolve_seeds(seeds, first_seed)
     settings = MonitoringSettings(
@@ -1242,26 +1257,46 @@ def run_monitoring(
 
         computed = 0
         if todo:
-            bar = tqdm(
-                total=len(todo),
-                desc="monitoring",
-                disable=not progress,
-                file=sys.stderr,
-            )
-            runner = Parallel(n_jobs=jobs, return_as="generator_unordered")
-            try:
-                for rec in runner(
-                    delayed(run_job)(sp, by_name[sp.task], settings) for sp in todo
-                ):
-                    if rec.get("error"):
-                        failed.append(rec)
-                        _append_line(out_dir / ERRORS_FILE, rec)
-                    else:
-                        _append_line(results_path, rec)
-                        computed += 1
-                    bar.update(1)
-            finally:
-                bar.close()
+            spec_of = {"/".join(map(str, sp.key)): sp for sp in todo}
+            work = [
+                Job(
+                    k,
+                    run_job,
+                    dict(spec=sp, task=by_name[sp.task], settings=settings),
+                    seed=sp.seed,
+                )
+                for k, sp in spec_of.items()
+            ]
+            for res in iter_jobs(
+                work,
+                backend=backend,
+                workers=int(jobs),
+                address=address,
+                progress="monitoring" if progress else False,
+            ):
+                if res.ok:
+                    rec = res.value
+                else:  # the worker died: run_job itself returns its errors
+                    sp = spec_of[res.key]
+                    task = by_name[sp.task]
+                    rec = {
+                        "task": sp.task,
+                        "object": task.object,
+                        "skill": task.skill,
+                        "mode": task.mode,
+                        "method": sp.method,
+                        "seed": int(sp.seed),
+                        "settings": settings.to_dict(),
+                        "data_fingerprint": task.fingerprint,
+                        "error": res.error,
+                        "traceback": (res.traceback or [])[-6:],
+                    }
+                if rec.get("error"):
+                    failed.append(rec)
+                    _append_line(out_dir / ERRORS_FILE, rec)
+                else:
+                    _append_line(results_path, rec)
+                    computed += 1
         for rec in failed:
             warnings.warn(
                 f"monitoring job {rec['task']} / {rec['method']} / seed {rec['seed']} "
@@ -1291,7 +1326,14 @@ def run_monitoring(
                 files["fig_ablation"] = FIG_ABLATION
         if plot_latent_space:
             plot_latent(
-                tasks, method_list, seed_list[0], settings, out_dir / FIG_LATENT, jobs
+                tasks,
+                method_list,
+                seed_list[0],
+                settings,
+                out_dir / FIG_LATENT,
+                jobs,
+                backend=backend,
+                address=address,
             )
             files["fig_latent"] = FIG_LATENT
         summary["files"] = files
@@ -1323,7 +1365,9 @@ def _run_from_args(args: argparse.Namespace) -> dict[str, Any]:
         methods=args.methods,
         seeds=args.seeds,
         out=args.out,
-        jobs=args.jobs,
+        jobs=args.workers,
+        backend=args.backend,
+        address=args.address,
         ablation=args.ablation,
         sets=args.sets,
         epochs=args.epochs,
@@ -1394,7 +1438,6 @@ def register_monitoring(experiment_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--sets", default=None, help="comma-separated task names (default: all)"
     )
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument(
         "--ablation", action="store_true", help="add the ablation variants of ours"
     )
@@ -1437,5 +1480,8 @@ def register_monitoring(experiment_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print summary.json")
+    from lfd_drake.execution import add_backend_arguments
+
+    add_backend_arguments(p)
     p.set_defaults(func=monitoring_main)
     return p
