@@ -58,6 +58,7 @@ curve compares policies, not poses); the search's own Generator is seeded with
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses as dc
 import json
 import time
@@ -100,6 +101,7 @@ __all__ = [
     "RlConfig",
     "RolloutDiagram",
     "RolloutResult",
+    "RolloutSpec",
     "FitActionModel",
     "ImperfectTeacherStyle",
     "LoadActionDemos",
@@ -448,6 +450,112 @@ class RolloutResult:
         }
 
 
+@dc.dataclass
+class RolloutSpec:
+    """Everything a :class:`RolloutDiagram` is built from, as picklable values.
+
+    Drake objects are not pickled: a worker process rebuilds the diagram from
+    this (:meth:`Build`, memoised per process by
+    :func:`lfd_drake.execution.worker_cache` under :meth:`key`). ``scenario_yaml``
+    is the scenario as YAML text (:func:`~lfd_drake.scenario.DumpScenario`; a
+    scenario file plus its inline layer loads to the same text), the learned
+    parts are the fitted objects themselves (plain Python / numpy / torch).
+    ``options`` are :class:`RolloutDiagram`'s keyword arguments other than
+    ``meshcat`` (``pcae``, ``period``, ``settle``, ``record_period``).
+    """
+
+    scenario_yaml: str
+    object_name: str
+    skill: str
+    action_model: ActionModel
+    representation: Any
+    goal_hmm: Any
+    mrp_values: Any
+    options: dict = dc.field(default_factory=dict)
+
+    @staticmethod
+    def FromFile(
+        scenario_file: str | Path,
+        data: str | None,
+        object_name: str,
+        skill: str,
+        action_model: ActionModel,
+        representation: Any,
+        goal_hmm: Any,
+        mrp_values: Any,
+        **options: Any,
+    ) -> RolloutSpec:
+        """A spec from a scenario file and its inline YAML layer."""
+        from lfd_drake.scenario import DumpScenario, LoadScenario
+
+        scenario = LoadScenario(filename=scenario_file, data=data)
+        return RolloutSpec(
+            DumpScenario(scenario),
+            object_name,
+            skill,
+            action_model,
+            representation,
+            goal_hmm,
+            mrp_values,
+            dict(options),
+        )
+
+    def key(self) -> str:
+        """A digest of the pickled spec: equal specs share a built diagram."""
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            import hashlib
+            import pickle
+
+            cached = hashlib.sha1(pickle.dumps(self, protocol=4)).hexdigest()
+            self.__dict__["_key"] = cached
+        return cached
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_key"}
+
+    def Build(self, *, meshcat: Any = None) -> RolloutDiagram:
+        """The :class:`RolloutDiagram` of this spec."""
+        from lfd_drake.scenario import LoadScenario
+
+        return RolloutDiagram(
+            LoadScenario(data=self.scenario_yaml),
+            self.object_name,
+            self.skill,
+            self.action_model,
+            self.representation,
+            self.goal_hmm,
+            self.mrp_values,
+            meshcat=meshcat,
+            _spec=self,
+            **self.options,
+        )
+
+
+def _RolloutJob(
+    spec: RolloutSpec,
+    theta: np.ndarray,
+    rng_seed: list[int],
+    record_frames: bool = False,
+    metadata: dict | None = None,
+    keep_trajectory: bool = True,
+) -> RolloutResult:
+    """One rollout in a worker: the spec's diagram (built once per process) run
+    with ``default_rng(rng_seed)``; plain arrays come back."""
+    from lfd_drake.execution import worker_cache
+
+    diagram = worker_cache(f"rollout-diagram-{spec.key()}", spec.Build)
+    res = diagram.Rollout(
+        np.asarray(theta),
+        np.random.default_rng(list(rng_seed)),
+        record_frames=record_frames,
+        metadata=metadata,
+    )
+    if not keep_trajectory:
+        res.trajectory = None
+    return res
+
+
 class RolloutDiagram:
     """Station + perception + goal monitor/reward + the action model's source,
     built once; :meth:`Rollout` runs one execution in a fresh context.
@@ -481,10 +589,27 @@ class RolloutDiagram:
         period: float = DEFAULT_PERIOD,
         settle: float = 1.5,
         record_period: float | None = 1.0 / 30.0,
+        _spec: RolloutSpec | None = None,
     ) -> None:
         from lfd_drake.perception.systems import AddPerceptionChain
         from lfd_drake.station import MakeControllerPlant, MakeStation
 
+        self._spec = _spec
+        self._spec_args = (
+            scenario,
+            object_name,
+            skill,
+            action_model,
+            representation,
+            goal_hmm,
+            mrp_values,
+            {
+                "pcae": pcae,
+                "period": period,
+                "settle": settle,
+                "record_period": record_period,
+            },
+        )
         self.scenario = scenario
         self.object_name = object_name
         self.skill = skill
@@ -577,6 +702,18 @@ class RolloutDiagram:
         self.controller_plant = MakeControllerPlant(scenario)
         self.simulator = Simulator(self.diagram)
         ApplySimulatorConfig(scenario.simulator_config, self.simulator)
+
+    @property
+    def spec(self) -> RolloutSpec:
+        """What this diagram was built from, picklable (workers rebuild it)."""
+        if self._spec is None:
+            from lfd_drake.scenario import DumpScenario
+
+            scenario, *rest, options = self._spec_args
+            if options["pcae"] is None:
+                options = {k: v for k, v in options.items() if k != "pcae"}
+            self._spec = RolloutSpec(DumpScenario(scenario), *rest, options)
+        return self._spec
 
     # ------------------------------------------------------------------ helpers
     def _PerceiveObject(self, context: Context) -> tuple[RigidTransform, bool]:
@@ -853,13 +990,37 @@ class _Replays:
 
 
 def _accuracy(records: list[dict]) -> float | None:
-    if not records:
+    judged = [
+        r["monitor_correct"] for r in records if r.get("monitor_correct") is not None
+    ]
+    if not judged:
         return None
-    return float(np.mean([r["monitor_correct"] for r in records]))
+    return float(np.mean(judged))
+
+
+#: A failed execution's return when nothing else in its batch succeeded (returns
+#: are sums of belief x normalised values, so 0 is the lowest possible).
+FAILED_RETURN = 0.0
+
+
+def _failed_record(name: str, seed: list[int], error: str, ret: float) -> dict:
+    """The record of an execution that raised: its error and seed, the worst
+    return of its batch, no success, no monitor verdict."""
+    return {
+        "name": name,
+        "failed": True,
+        "error": error,
+        "seed": [int(x) for x in seed],
+        "return": float(ret),
+        "success": False,
+        "monitor_success": False,
+        "monitor_correct": None,
+        "final_opening": None,
+    }
 
 
 def RunPolicySearch(
-    rollouts: RolloutDiagram,
+    rollouts: RolloutDiagram | RolloutSpec,
     config: RlConfig | None = None,
     out: str | Path | None = None,
     *,
@@ -867,6 +1028,9 @@ def RunPolicySearch(
     progress: bool = True,
     resume: bool = True,
     record_frames: bool = False,
+    backend: str = "serial",
+    workers: int = 1,
+    address: str | None = None,
 ) -> dict:
     """PI2-ES-Cov with greedy checkpoints (module docstring); returns the report.
 
@@ -880,11 +1044,31 @@ def RunPolicySearch(
     and timings. ``search`` defaults to the action model's
     :meth:`ActionModel.MakeSearch`. With ``out`` and ``resume``, a state file
     there is continued (its config must match).
+
+    **Parallel rollouts.** ``backend`` ``"serial"`` (default) runs every
+    execution here, one after the other; ``"local"`` / ``"ray"``
+    (:func:`lfd_drake.execution.run_jobs`, ``workers`` processes, Ray at
+    ``address``) dispatch each episode's rollouts (and the greedy executions)
+    as jobs: the workers rebuild the diagram from :attr:`RolloutDiagram.spec`
+    once each. Every execution's object pose comes from its own seed (module
+    docstring), so the results do not depend on the backend or worker count.
+    Live Meshcat shows only serial executions.
+
+    **Failures.** An execution that raises (in any backend; a crashed worker
+    too) is recorded with ``failed: True``, its ``error`` and ``seed``, no
+    success and no monitor verdict (left out of the accuracies); its return is
+    the lowest return of the other executions of its batch (the episode's
+    rollouts), :data:`FAILED_RETURN` when none succeeded, and the search goes
+    on with it.
     """
     from tqdm import tqdm
 
     cfg = RlConfig() if config is None else config
     out_dir = None if out is None else Path(out)
+    spec = rollouts if isinstance(rollouts, RolloutSpec) else None
+    diagram = None if spec is not None else rollouts
+    if backend not in ("serial", "local", "ray"):
+        raise ValueError(f"backend must be serial, local or ray, got {backend!r}")
     if search is None:
         search = rollouts.action_model.MakeSearch(
             cfg.search_config(), cfg.seed, cfg.exploration_scale
@@ -893,6 +1077,7 @@ def RunPolicySearch(
     checkpoints: list[list[dict]] = []
     episodes: list[list[dict]] = []
     seconds = 0.0
+    asked = dc.asdict(cfg)
     if state_path is not None and state_path.exists():
         if not resume:
             raise FileExistsError(
@@ -901,10 +1086,12 @@ def RunPolicySearch(
         state = json.loads(state_path.read_text())
         if state.get("version") != STATE_VERSION:
             raise ValueError(f"{state_path}: state version {state.get('version')}")
-        if state["config"] != dc.asdict(cfg):
+        # Fields added since the file was written take their defaults.
+        saved = {**dc.asdict(RlConfig()), **state["config"]}
+        if saved != asked:
             raise ValueError(
                 f"{state_path}: saved with config {state['config']}, asked for "
-                f"{dc.asdict(cfg)}; use another OUT"
+                f"{asked}; use another OUT"
             )
         search.load_state_dict(_from_json(state["search"]))
         checkpoints, episodes = state["checkpoints"], state["episodes"]
@@ -918,12 +1105,10 @@ def RunPolicySearch(
     replays = _Replays(out_dir, cfg.html, done)
     t_start = time.perf_counter()
 
-    def execute(theta, rng, name, save) -> dict:
-        res = rollouts.Rollout(
-            theta, rng, record_frames=record_frames, metadata={"execution": name}
-        )
+    def record(res: RolloutResult, name: str, seed: list[int], save: bool) -> dict:
         rec = res.record()
         rec["name"] = name
+        rec["seed"] = [int(x) for x in seed]
         if save:
             rec.update(replays.save(name, res.trajectory))
             t, a = res.lid_trace
@@ -935,23 +1120,80 @@ def RunPolicySearch(
             rec["frames"] = {k: np.asarray(v).tolist() for k, v in res.frames.items()}
         return rec
 
+    def run_batch(batch: list[tuple[np.ndarray, list[int], str, bool]]) -> list[dict]:
+        """Executes ``(theta, seed, name, save)`` s; records in the same order."""
+        nonlocal diagram
+        outcomes: list[tuple[RolloutResult | None, str | None]] = []
+        if backend == "serial":
+            if diagram is None:
+                diagram = spec.Build()
+            for theta, seed, name, _ in batch:
+                try:
+                    res = diagram.Rollout(
+                        theta,
+                        np.random.default_rng(seed),
+                        record_frames=record_frames,
+                        metadata={"execution": name},
+                    )
+                    outcomes.append((res, None))
+                except Exception as e:  # noqa: BLE001 - recorded, the search goes on
+                    outcomes.append((None, f"{type(e).__name__}: {e}"))
+                bar.update(1)
+                if outcomes[-1][0] is not None:
+                    bar.set_postfix(ret=f"{outcomes[-1][0].ret:.2f}")
+        else:
+            from lfd_drake.execution import Job, run_jobs
+
+            job_spec = rollouts.spec if spec is None else spec
+            jobs = [
+                Job(
+                    key=name,
+                    fn=_RolloutJob,
+                    kwargs={
+                        "spec": job_spec,
+                        "theta": np.asarray(theta, dtype=np.float64),
+                        "rng_seed": list(seed),
+                        "record_frames": record_frames,
+                        "metadata": {"execution": name},
+                        "keep_trajectory": bool(save),
+                    },
+                )
+                for theta, seed, name, save in batch
+            ]
+            results = run_jobs(jobs, backend=backend, workers=workers, address=address)
+            for r in results:
+                outcomes.append((r.value, None) if r.ok else (None, str(r.error)))
+            bar.update(len(batch))
+        ok = [res.ret for res, _ in outcomes if res is not None]
+        worst = float(min(ok)) if ok else FAILED_RETURN
+        recs = []
+        for (res, err), (_, seed, name, save) in zip(outcomes, batch, strict=True):
+            if res is None:
+                warnings.warn(
+                    f"{name} (seed {list(seed)}) failed: {err}; recorded with "
+                    f"return {worst}",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                recs.append(_failed_record(name, seed, str(err), worst))
+            else:
+                recs.append(record(res, name, seed, save))
+        return recs
+
     def greedy(checkpoint: int) -> list[dict]:
-        return [
-            execute(
-                search.mean_,
-                np.random.default_rng([cfg.seed, 0, j]),
-                f"greedy_ep{checkpoint:02d}_{j}",
-                True,
-            )
-            for j in range(cfg.n_greedy)
-        ]
+        return run_batch(
+            [
+                (search.mean_, [cfg.seed, 0, j], f"greedy_ep{checkpoint:02d}_{j}", True)
+                for j in range(cfg.n_greedy)
+            ]
+        )
 
     def save_state() -> None:
         if state_path is None:
             return
         state = {
             "version": STATE_VERSION,
-            "config": dc.asdict(cfg),
+            "config": asked,
             "search": _to_json(search.state_dict()),
             "checkpoints": checkpoints,
             "episodes": episodes,
@@ -961,38 +1203,44 @@ def RunPolicySearch(
         atomic_write_text(state_path, json.dumps(state))
 
     total = cfg.n_greedy * (cfg.n_episodes + 1) + cfg.n_rollouts * cfg.n_episodes
-    bar = tqdm(total=total, desc="rl", disable=not progress)
-    bar.update(
-        len(episodes) * (cfg.n_rollouts + cfg.n_greedy)
-        + cfg.n_greedy * bool(checkpoints)
-    )
-    if not checkpoints:
-        checkpoints.append(greedy(0))
-        bar.update(cfg.n_greedy)
-        save_state()
-    while len(episodes) < cfg.n_episodes:
-        e = len(episodes)
-        if search.n_updates_ != e:
-            raise RuntimeError(f"search has {search.n_updates_} updates at episode {e}")
-        thetas = search.ask()
-        recs = []
-        for k, theta in enumerate(thetas):
-            recs.append(
-                execute(
-                    theta,
-                    np.random.default_rng([cfg.seed, 1 + e, k]),
-                    f"rollout_ep{e + 1:02d}_{k}",
-                    cfg.save_rollouts,
+    session: Any = contextlib.nullcontext()
+    if backend != "serial":
+        from lfd_drake.execution import backend_session
+
+        # One pool / Ray instance for the whole search: workers keep their diagram.
+        session = backend_session(backend, workers, address)
+    with session:
+        bar = tqdm(total=total, desc="rl", disable=not progress)
+        bar.update(
+            len(episodes) * (cfg.n_rollouts + cfg.n_greedy)
+            + cfg.n_greedy * bool(checkpoints)
+        )
+        if not checkpoints:
+            checkpoints.append(greedy(0))
+            save_state()
+        while len(episodes) < cfg.n_episodes:
+            e = len(episodes)
+            if search.n_updates_ != e:
+                raise RuntimeError(
+                    f"search has {search.n_updates_} updates at episode {e}"
                 )
+            thetas = search.ask()
+            recs = run_batch(
+                [
+                    (
+                        theta,
+                        [cfg.seed, 1 + e, k],
+                        f"rollout_ep{e + 1:02d}_{k}",
+                        cfg.save_rollouts,
+                    )
+                    for k, theta in enumerate(thetas)
+                ]
             )
-            bar.update(1)
-            bar.set_postfix(ret=f"{recs[-1]['return']:.2f}")
-        search.tell(thetas, np.array([r["return"] for r in recs]))
-        episodes.append(recs)
-        checkpoints.append(greedy(e + 1))
-        bar.update(cfg.n_greedy)
-        save_state()
-    bar.close()
+            search.tell(thetas, np.array([r["return"] for r in recs]))
+            episodes.append(recs)
+            checkpoints.append(greedy(e + 1))
+            save_state()
+        bar.close()
     report = _report(cfg, search, checkpoints, episodes)
     report["seconds"] = seconds + time.perf_counter() - t_start
     return report
@@ -1003,10 +1251,18 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
     greedy = [r for rs in checkpoints for r in rs]
     files = [r for r in every if "replay" in r]
 
-    def means(groups: list, key: str) -> list[float]:
-        return [float(np.mean([r[key] for r in rs])) for rs in groups]
+    def means(groups: list, key: str) -> list[float | None]:
+        # Failed executions have no final opening: left out of its mean.
+        vals = [[r[key] for r in rs if r.get(key) is not None] for rs in groups]
+        return [float(np.mean(v)) if v else None for v in vals]
 
+    failed = [
+        {k: r[k] for k in ("name", "seed", "error", "return")}
+        for r in every
+        if r.get("failed")
+    ]
     return {
+        "failed": failed,
         "greedy_success": means(checkpoints, "success"),
         "greedy_return": means(checkpoints, "return"),
         "greedy_final_opening": means(checkpoints, "final_opening"),

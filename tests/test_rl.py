@@ -142,6 +142,82 @@ def test_one_episode_in_drake_and_resume(learned, tmp_path):
         rollouts.Rollout = run
 
 
+class _OneBadTheta(PI2ESCov):
+    """A search whose rollout ``bad`` of each episode gets parameters of the
+    wrong shape (the DMP source raises on them); told the real ones."""
+
+    bad = 1
+
+    def ask(self):
+        self._asked = super().ask()
+        thetas = [np.array(t) for t in self._asked]
+        thetas[self.bad] = thetas[self.bad][:-1]
+        return thetas
+
+    def tell(self, thetas, returns):
+        return super().tell(self._asked, returns)
+
+
+def test_parallel_rollouts_match_serial_and_failures_are_recorded(learned, scenario):
+    """Same seeds -> identical executions serially and with 2 local workers
+    (rebuilt from the spec); a rollout that raises is recorded with its error
+    and seed, gets its episode's worst return, and the search goes on."""
+    model = dc.replace(learned["model"], duration=1.5)
+    short = rl.RolloutDiagram(
+        scenario,
+        "box1",
+        "open",
+        model,
+        learned["rep"],
+        learned["hmm"],
+        learned["values"],
+        settle=0.3,
+        record_period=None,
+    )
+    cfg = rl.RlConfig(n_episodes=1, n_rollouts=3, n_elites=3, html=False, seed=4)
+
+    def run(**backend):
+        search = _OneBadTheta(
+            model.initial_params(),
+            model.exploration_covariances(),
+            cfg.search_config(),
+            4,
+        )
+        with pytest.warns(RuntimeWarning, match=r"rollout_ep01_1 \(seed \[4, 1, 1\]\)"):
+            return rl.RunPolicySearch(
+                short, cfg, None, search=search, progress=False, **backend
+            )
+
+    serial = run()
+    parallel = run(backend="local", workers=2)
+
+    def strip(report):
+        return [
+            {k: v for k, v in r.items() if k != "wall_seconds"}
+            for rs in report["checkpoints"] + report["episodes"]
+            for r in rs
+        ]
+
+    assert strip(serial) == strip(parallel)
+    assert serial["search_history"] == parallel["search_history"]
+    ok0, bad, ok2 = serial["episodes"][0]
+    assert bad["failed"] and bad["seed"] == [4, 1, 1]
+    assert "ValueError" in bad["error"] and "reshape" in bad["error"]
+    assert bad["return"] == min(ok0["return"], ok2["return"])
+    assert not bad["success"] and bad["monitor_correct"] is None
+    assert [f["name"] for f in serial["failed"]] == ["rollout_ep01_1"]
+    assert serial["search_history"][0]["returns"] == pytest.approx(
+        [ok0["return"], bad["return"], ok2["return"]]
+    )
+    # The episode went on: the greedy checkpoint after it ran.
+    assert len(serial["checkpoints"]) == 2
+    assert "failed" not in serial["checkpoints"][1][0]
+    good = [r for r in strip(serial) if not r.get("failed")]
+    assert serial["monitoring_accuracy_during_rl"] == pytest.approx(
+        np.mean([r["monitor_correct"] for r in good])
+    )
+
+
 def report_thetas(state: dict) -> np.ndarray:
     return np.asarray(_from_json(state["search"])["pool_thetas"])
 
