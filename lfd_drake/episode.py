@@ -23,10 +23,10 @@ from pydrake.systems.primitives import LogVectorOutput
 from lfd_drake.replay import AddTrajectoryLogger, TrajectoryLog
 from lfd_drake.scenario import Scenario
 from lfd_drake.scripted import (
-    OBJECT_GEOMETRY,
+    GeometryOf,
     LidPathParams,
-    close_lid_keyposes,
-    open_lid_keyposes,
+    StartOpening,
+    object_path,
     to_world,
 )
 from lfd_drake.station import (
@@ -116,7 +116,7 @@ class EpisodeRunner:
         )
         self._opening_loggers = {}
         for obj in scenario.objects:
-            signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+            signal = obj.opening_signal
             self._opening_loggers[obj.name] = LogVectorOutput(
                 self.station.GetOutputPort(f"{obj.name}.{signal}"),
                 builder,
@@ -226,7 +226,7 @@ class EpisodeRunner:
             log = self._opening_loggers[obj.name].FindLog(context)
             t_open = np.array(log.sample_times())
             openings_log[obj.name] = np.array(log.data()[0])
-            signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+            signal = obj.opening_signal
             final[obj.name] = float(
                 self.station.GetOutputPort(f"{obj.name}.{signal}").Eval(
                     station_context
@@ -294,7 +294,7 @@ class EpisodeRunner:
             else:
                 frame["cloud"] = np.zeros((self.cloud_points, 3))
         o = next(x for x in self.scenario.objects if x.name == obj)
-        signal = "lid_angle" if o.kind == "hinged_lid" else "opening"
+        signal = o.opening_signal
         frame["lid_angle_true"] = float(
             self.station.GetOutputPort(f"{obj}.{signal}").Eval(station_context)[0]
         )
@@ -312,11 +312,10 @@ class EpisodeRunner:
         """The scripted (no learning) open/close path of ``object_name``."""
         if skill not in ("open", "close"):
             raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-        geom = OBJECT_GEOMETRY[object_name]
-        start_opening = 0.0 if skill == "open" else geom.max_angle
+        start_opening = StartOpening(object_name, skill)
         X_WO = self.Reset(rng, {object_name: start_opening})
-        fn = open_lid_keyposes if skill == "open" else close_lid_keyposes
-        times, poses_O, names = fn(geom, params)
+        path = object_path(GeometryOf(object_name), skill, params)
+        times, poses_O, names = path.as_tuple()
         meta = {"object": object_name, "skill": skill, "phases": names}
         meta.update(kwargs.pop("metadata", {}) or {})
         return self.Run(

@@ -52,6 +52,13 @@ class ObjectConfig:
     y_range: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
     yaw_range_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
 
+    @property
+    def opening_signal(self) -> str:
+        """The signal of the station's ground-truth opening port
+        ``{name}.{signal}``: ``lid_angle`` [rad] for a hinged lid, ``opening``
+        [m] for a drawer."""
+        return "lid_angle" if self.kind == "hinged_lid" else "opening"
+
 
 @dc.dataclass
 class RobotConfig:

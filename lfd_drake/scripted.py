@@ -1,4 +1,5 @@
-"""Scripted (no learning) end-effector paths that open and close a hinged lid.
+"""Scripted (no learning) end-effector paths that open and close a hinged lid or a
+drawer.
 
 The paths are written in the object frame O (see ``models/box1.sdf``: origin at the
 footprint centre, +x from the front lip toward the hinge, z up) and mapped to the
@@ -11,6 +12,12 @@ hand turning with the lid, until the lid is past vertical and falls open.
 
 Closing: the hand pointing down, the finger put behind the open lid's outer face,
 swept on an arc back past vertical; gravity closes the lid.
+
+Drawers (:class:`DrawerGeometry`, ``models/drawer.sdf``): the hand pointing down,
+the finger hooked into the gap behind the handle bar pulls the drawer out
+(:func:`pull_drawer_path`); pressed on the bar's outer face it pushes the drawer
+shut (:func:`push_drawer_path`). :func:`object_path` picks the path by geometry,
+:func:`StartOpening` the opening a demonstration starts from.
 """
 
 from __future__ import annotations
@@ -39,6 +46,69 @@ class HingedLidGeometry:
     front_overhang: float = 0.035
     #: Half the box's outer width across the hinge (O's y) [m].
     half_width: float = 0.15
+    #: Rotational symmetry of the footprint [deg] for the pose fit (90: a
+    #: rectangle; 45: a regular octagon).
+    footprint_symmetry_deg: float = 90.0
+    #: How far the closed lid reaches behind the hinge-side wall [m] (the pose
+    #: fit's calibration of the back edge).
+    back_overhang: float = 0.005
+    #: Pose fit: search the yaw within this many degrees of the prior (None: the
+    #: minimum-area rectangle's yaw; see ``perception.systems.PoseConfig``).
+    yaw_window_deg: float | None = None
+
+    @property
+    def max_opening(self) -> float:
+        """Upper limit of the outcome joint (radians)."""
+        return self.max_angle
+
+    @property
+    def body_depth(self) -> float:
+        """Footprint extent along O's x [m]."""
+        return 2 * self.hinge_x
+
+    @property
+    def body_width(self) -> float:
+        """Footprint extent along O's y [m]."""
+        return 2 * self.half_width
+
+
+@dc.dataclass(frozen=True)
+class DrawerGeometry:
+    """A cabinet with a drawer sliding out of its front (O's -x), in O [m].
+
+    The outcome joint is prismatic: the drawer's opening [m], 0 closed. A bar
+    handle runs along O's y at height ``handle_z``, standing ``gap`` off the
+    drawer front; a finger hooks into the gap to pull and pushes the bar's outer
+    face to close (numbers as ``models/make_objects.py``).
+    """
+
+    #: x of the drawer front's outer face when closed (the cabinet's front).
+    front_x: float = -0.11
+    gap: float = 0.045
+    bar: float = 0.012
+    handle_z: float = 0.10
+    #: Free length of the bar between its posts.
+    handle_free: float = 0.11
+    #: Upper joint limit [m], and the opening a close demonstration starts from.
+    max_opening: float = 0.15
+    close_start: float = 0.12
+    body_depth: float = 0.22
+    body_width: float = 0.30
+    #: Half the cabinet's width (O's y) [m].
+    half_width: float = 0.15
+    height: float = 0.165
+    footprint_symmetry_deg: float = 90.0
+    #: Pose-fit calibration of the back edge (the edge quantile falls short).
+    back_overhang: float = -0.004
+    yaw_window_deg: float | None = 20.0
+
+    def bar_inner_x(self, opening: float) -> float:
+        """x of the bar's inner (drawer-side) face at ``opening``."""
+        return self.front_x - self.gap - opening
+
+    def bar_outer_x(self, opening: float) -> float:
+        """x of the bar's outer face at ``opening``."""
+        return self.bar_inner_x(opening) - self.bar
 
 
 #: Geometry per model (checked against the SDFs by the tests).
@@ -49,7 +119,52 @@ OBJECT_GEOMETRY: dict[str, HingedLidGeometry] = {
     "box2": HingedLidGeometry(
         hinge_x=0.08, hinge_z=0.156, lid_length=0.195, half_width=0.12
     ),
+    "sqr1": HingedLidGeometry(
+        hinge_x=0.10,
+        hinge_z=0.136,
+        lid_length=0.235,
+        half_width=0.10,
+        back_overhang=0.0,
+    ),
+    "oct1": HingedLidGeometry(
+        hinge_x=0.11,
+        hinge_z=0.116,
+        lid_length=0.255,
+        half_width=0.11,
+        footprint_symmetry_deg=45.0,
+        yaw_window_deg=20.0,
+        # The back flat is narrow: its edge quantile falls ~7 mm short.
+        back_overhang=-0.002,
+    ),
 }
+
+#: Drawers by model name (checked against the SDF by the tests).
+DRAWER_GEOMETRY: dict[str, DrawerGeometry] = {"drawer": DrawerGeometry()}
+
+#: Every object with a scripted path.
+ObjectGeometry = HingedLidGeometry | DrawerGeometry
+
+
+def GeometryOf(object_name: str) -> ObjectGeometry:
+    """The geometry of a hinged-lid box or a drawer, by model name."""
+    if object_name in OBJECT_GEOMETRY:
+        return OBJECT_GEOMETRY[object_name]
+    if object_name in DRAWER_GEOMETRY:
+        return DRAWER_GEOMETRY[object_name]
+    known = sorted([*OBJECT_GEOMETRY, *DRAWER_GEOMETRY])
+    raise ValueError(f"no geometry for object '{object_name}'; known: {known}")
+
+
+def StartOpening(object_name: str, skill: str) -> float:
+    """The opening a demonstration starts from: closed (0) for ``open``; for
+    ``close`` the lid on its stop (rad) or the drawer pulled out (m)."""
+    if skill not in ("open", "close"):
+        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+    geom = GeometryOf(object_name)
+    if skill == "open":
+        return 0.0
+    return geom.close_start if isinstance(geom, DrawerGeometry) else geom.max_angle
+
 
 # Fingertip (closed fingers) half-thickness across the finger and TCP-to-tip length.
 _FINGER_HALF = 0.00875
@@ -234,6 +349,107 @@ def close_lid_keyposes(
 ) -> tuple[list[float], list[RigidTransform], list[str]]:
     """Times, poses ``X_OE`` and phase names of a lid-closing path (lid open)."""
     return close_lid_path(geom, params).as_tuple()
+
+
+def pull_drawer_path(
+    geom: DrawerGeometry, params: LidPathParams | None = None
+) -> LidPath:
+    """Opening a drawer: the hand pointing down, the finger lowered into the gap
+    behind the handle bar, pressed on the bar's inner face and moved out (O's -x)
+    until the drawer is ``params.sweep_to`` [m] open, then lifted away.
+
+    ``thetas`` are the drawer openings [m] the finger follows. Of the knobs,
+    ``sweep_to`` is the target opening, ``press`` how far the finger presses
+    into the bar, ``lateral`` where along the bar; the lid-only knobs
+    (``along``, ``pitch_deg``) are not used.
+    """
+    p = params or LidPathParams()
+    sweep_to = 0.11 if p.sweep_to is None else p.sweep_to
+    R_down = RotationMatrix(RollPitchYaw(np.pi, 0.0, 0.0))
+    z = geom.handle_z - 0.005  # finger pads just below the bar's centre
+    x_gap = geom.front_x - geom.gap / 2
+
+    def hook(d: float) -> np.ndarray:
+        return np.array([geom.bar_inner_x(d) + _FINGER_HALF - p.press, p.lateral, z])
+
+    nan = float("nan")
+    path = LidPath([], [], [], [])
+    up = np.array([0.0, 0.0, 0.12 + p.approach_height])
+    start = np.array([x_gap - 0.03 * (p.standoff - 1.0), p.lateral, z]) + up
+    path.append(0.0, RigidTransform(R_down, start), "start", nan)
+    t = p.t_approach
+    above = np.array([x_gap, p.lateral, z + 0.04 * p.standoff])
+    path.append(t, RigidTransform(R_down, above), "approach", nan)
+    t += p.t_contact
+    path.append(t, RigidTransform(R_down, [x_gap, p.lateral, z]), "contact", 0.0)
+    if p.pause > 0:
+        t += p.pause
+        path.append(t, RigidTransform(R_down, hook(0.0)), "pause", 0.0)
+    for k in range(1, p.sweep_points + 1):
+        d = sweep_to * k / p.sweep_points
+        t += p.t_sweep / p.sweep_points
+        path.append(t, RigidTransform(R_down, hook(d)), "sweep", d)
+    t += p.t_retreat
+    last = hook(sweep_to) + [0.012 + p.press, 0.0, 0.10 + p.retreat_height]
+    path.append(t, RigidTransform(R_down, last), "retreat", nan)
+    return path
+
+
+def push_drawer_path(
+    geom: DrawerGeometry, params: LidPathParams | None = None
+) -> LidPath:
+    """Closing a drawer (open at ``geom.close_start``): the hand pointing down
+    comes in front of the handle bar, presses the bar's outer face and pushes
+    (O's +x) until the drawer is at ``params.sweep_to`` [m] (at or below 0: shut
+    against its stop), then backs off and up. Knobs as
+    :func:`pull_drawer_path`."""
+    p = params or LidPathParams()
+    sweep_to = -0.003 if p.sweep_to is None else p.sweep_to
+    start = geom.close_start
+    R_down = RotationMatrix(RollPitchYaw(np.pi, 0.0, 0.0))
+    z = geom.handle_z
+
+    def push(d: float, off: float = 0.0) -> np.ndarray:
+        return np.array(
+            [geom.bar_outer_x(d) - _FINGER_HALF + p.press - off, p.lateral, z]
+        )
+
+    nan = float("nan")
+    path = LidPath([], [], [], [])
+    first = push(start, 0.06 * p.standoff) + [0.0, 0.0, 0.10 + p.approach_height]
+    path.append(0.0, RigidTransform(R_down, first), "start", nan)
+    t = p.t_approach
+    path.append(
+        t, RigidTransform(R_down, push(start, 0.04 * p.standoff)), "approach", nan
+    )
+    t += p.t_contact
+    path.append(
+        t, RigidTransform(R_down, push(start, p.press + 0.004)), "contact", start
+    )
+    if p.pause > 0:
+        t += p.pause
+        path.append(t, RigidTransform(R_down, push(start)), "pause", start)
+    for k in range(1, p.sweep_points + 1):
+        d = start + (sweep_to - start) * k / p.sweep_points
+        t += p.t_sweep / p.sweep_points
+        path.append(t, RigidTransform(R_down, push(d)), "sweep", max(d, 0.0))
+    t += p.t_retreat
+    last = push(sweep_to, 0.05) + [0.0, 0.0, 0.10 + p.retreat_height]
+    path.append(t, RigidTransform(R_down, last), "retreat", nan)
+    return path
+
+
+def object_path(
+    geom: ObjectGeometry, skill: str, params: LidPathParams | None = None
+) -> LidPath:
+    """The scripted path of ``skill`` on a hinged-lid box or a drawer."""
+    if isinstance(geom, DrawerGeometry):
+        if skill == "open":
+            return pull_drawer_path(geom, params)
+        if skill == "close":
+            return push_drawer_path(geom, params)
+        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+    return lid_path(geom, skill, params)
 
 
 def lid_path(

@@ -31,7 +31,8 @@ frame E (tool centre point between the finger pads, z along the fingers) in the 
 differential IK integrates it into joint positions that an inverse-dynamics controller
 tracks. ``panda.gripper_width_desired`` is the finger opening [m].
 
-Per object the ground-truth ports (``{name}.lid_angle`` or ``{name}.opening``, and
+Per object the ground-truth ports (``{name}.lid_angle`` [rad] for a hinged lid,
+``{name}.opening`` [m] for a drawer, see ``ObjectConfig.opening_signal``; and
 ``{name}.ground_truth_X_WO``) exist for evaluation only: nothing that learns may read
 them. Camera ports exist for every camera in the scenario (prefixed by its name); the
 depth image carries the scenario's noise model, ``depth_image_clean`` does not.
@@ -430,7 +431,7 @@ def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
         ) from e
     joint = plant.GetJointByName(obj.outcome_joint, instance)
     base = plant.GetBodyByName(obj.base_body, instance)
-    signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+    signal = obj.opening_signal
     opening = builder.AddNamedSystem(
         f"{obj.name}.{signal}",
         JointOpening(plant.num_multibody_states(), joint.position_start()),

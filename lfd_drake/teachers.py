@@ -47,11 +47,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from lfd_drake.episode import EpisodeResult, EpisodeRunner
 from lfd_drake.replay import TrajectoryLog
 from lfd_drake.scripted import (
-    OBJECT_GEOMETRY,
+    DrawerGeometry,
+    GeometryOf,
     HingedLidGeometry,
     LidPath,
     LidPathParams,
-    lid_path,
+    StartOpening,
+    object_path,
     to_world,
 )
 
@@ -60,6 +62,10 @@ from lfd_drake.scripted import (
 OPEN_SUCCESS_ANGLE = 1.5
 #: Close success: final lid angle below this [rad].
 CLOSE_SUCCESS_ANGLE = 0.15
+#: Drawer open success: final opening at least this [m] (of its 0.15 m travel).
+DRAWER_OPEN_SUCCESS = 0.08
+#: Drawer close success: final opening at most this [m].
+DRAWER_CLOSE_SUCCESS = 0.01
 #: A success must leave the box where it was: displacement below this [m].
 MAX_DISPLACEMENT = 0.02
 #: Default rate of a continuous recording [Hz].
@@ -127,6 +133,10 @@ class TeacherStyle:
     marks_retreat: bool = False
     #: Time the teacher holds still at the end, the last keyframe [s].
     end_hold: float = 0.8
+    #: Drawers: how far the teacher pulls the drawer out [m], and where the push
+    #: ends (at or below 0: pressed shut against the stop) [m].
+    drawer_open_to: Range = (0.11, 0.11)
+    drawer_close_to: Range = (-0.003, -0.003)
 
     def __post_init__(self) -> None:
         for f in dc.fields(self):
@@ -163,6 +173,8 @@ TEACHER_STYLES: dict[str, TeacherStyle] = {
             sweep_keyframes=(2, 3),
             marks_approach=True,
             marks_retreat=True,
+            drawer_open_to=(0.10, 0.12),
+            drawer_close_to=(-0.004, -0.002),
         ),
         TeacherStyle(
             name="quick",
@@ -184,6 +196,8 @@ TEACHER_STYLES: dict[str, TeacherStyle] = {
             sweep_keyframes=(1, 1),
             marks_approach=False,
             end_hold=0.6,
+            drawer_open_to=(0.09, 0.12),
+            drawer_close_to=(-0.006, 0.0),
         ),
         TeacherStyle(
             name="sloppy",
@@ -207,6 +221,8 @@ TEACHER_STYLES: dict[str, TeacherStyle] = {
             keyframe_dwell=(0.2, 0.5),
             sweep_keyframes=(1, 2),
             marks_approach=False,
+            drawer_open_to=(0.09, 0.125),
+            drawer_close_to=(-0.008, 0.0),
         ),
         TeacherStyle(
             name="hesitant",
@@ -230,6 +246,8 @@ TEACHER_STYLES: dict[str, TeacherStyle] = {
             keyframe_dwell=(0.5, 0.9),
             sweep_keyframes=(2, 3),
             marks_approach=True,
+            drawer_open_to=(0.095, 0.115),
+            drawer_close_to=(-0.005, -0.001),
         ),
     )
 }
@@ -634,6 +652,123 @@ NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
 }
 
 
+def _drawer_short_params(p: LidPathParams, rng) -> LidPathParams:
+    return dc.replace(p, sweep_to=_u(rng, (0.03, 0.055)))
+
+
+def _drawer_hold_path(d: _Draft, geom, p: LidPathParams, rng) -> None:
+    _hold_top(d, _u(rng, (0.5, 1.2)))
+
+
+def _drawer_rise(d: _Draft, begin: float, end: float, rise: float, stay: bool) -> None:
+    """The finger rises off the handle while the drawer opening the path follows
+    goes from ``begin`` to ``end`` [m]: fully ``rise`` up from ``end`` on, and it
+    stays up; with ``stay`` it also stops moving along x there."""
+    first = d.indices("sweep")[0]
+    x_stop = None
+    for i in range(first, len(d)):
+        theta = d.thetas[i]
+        frac = (
+            1.0 if np.isnan(theta) else np.clip((theta - begin) / (end - begin), 0, 1)
+        )
+        d.translate(i, [0.0, 0.0, rise * frac])
+        if stay and frac >= 1.0:
+            X = d.poses[i]
+            x_stop = X.translation()[0] if x_stop is None else x_stop
+            p_new = X.translation().copy()
+            p_new[0] = x_stop
+            d.poses[i] = RigidTransform(X.rotation(), p_new)
+
+
+def _drawer_open_slipped_path(d: _Draft, geom, p: LidPathParams, rng) -> None:
+    slip = _u(rng, (0.025, 0.045))
+    _drawer_rise(d, 0.4 * slip, slip, 0.04, stay=False)
+
+
+def _drawer_dragged_params(p: LidPathParams, rng) -> LidPathParams:
+    return dc.replace(p, sweep_to=0.15 + _u(rng, (0.07, 0.1)))
+
+
+def _drawer_close_slipped_path(d: _Draft, geom, p: LidPathParams, rng) -> None:
+    slip = _u(rng, (0.05, 0.075))
+    _drawer_rise(d, slip + 0.02, slip, 0.09, stay=False)
+
+
+def _drawer_shoved_params(p: LidPathParams, rng) -> LidPathParams:
+    return dc.replace(p, sweep_to=-_u(rng, (0.045, 0.065)))
+
+
+#: Near-miss kinds of a drawer (progress in metres): ``open`` - pulled only part
+#: way, the finger slipping up off the handle, or pulled past the stop so the
+#: whole cabinet is dragged; ``close`` - pushed part way, the finger slipping up
+#: over the handle, or pushed on past shut so the cabinet is shoved back.
+DRAWER_NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
+    "open": {
+        k.name: k
+        for k in (
+            NearMissKind(
+                "short",
+                "open",
+                "drawer pulled out only a few centimetres, then let go",
+                min_progress=0.02,
+                params=_drawer_short_params,
+                path=_drawer_hold_path,
+            ),
+            NearMissKind(
+                "slipped",
+                "open",
+                "finger rises off the handle early in the pull: drawer stays ajar",
+                min_progress=0.012,
+                path=_drawer_open_slipped_path,
+            ),
+            NearMissKind(
+                "dragged",
+                "open",
+                "pulled on past the drawer's stop: the whole cabinet is dragged",
+                min_progress=0.08,
+                params=_drawer_dragged_params,
+            ),
+        )
+    },
+    "close": {
+        k.name: k
+        for k in (
+            NearMissKind(
+                "stopped_short",
+                "close",
+                "drawer pushed part way, held, then the teacher gives up",
+                min_progress=0.03,
+                params=_drawer_short_params,
+                path=_drawer_hold_path,
+            ),
+            NearMissKind(
+                "slipped",
+                "close",
+                "finger rides up over the handle mid-push: drawer stays open",
+                min_progress=0.03,
+                path=_drawer_close_slipped_path,
+            ),
+            NearMissKind(
+                "shoved",
+                "close",
+                "pushed on past shut: drawer closed, the cabinet shoved back",
+                min_progress=0.1,
+                params=_drawer_shoved_params,
+            ),
+        )
+    },
+}
+
+
+def NearMissKinds(object_name: str, skill: str) -> dict[str, NearMissKind]:
+    """The near-miss kinds of ``skill`` on ``object_name`` (a lid or a drawer)."""
+    if skill not in ("open", "close"):
+        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+    if isinstance(GeometryOf(object_name), DrawerGeometry):
+        return DRAWER_NEAR_MISS_KINDS[skill]
+    return NEAR_MISS_KINDS[skill]
+
+
 # --------------------------------------------------------------------------------
 # Teacher
 
@@ -735,29 +870,28 @@ class Teacher:
         """
         if skill not in ("open", "close"):
             raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-        if object_name not in OBJECT_GEOMETRY:
-            raise ValueError(
-                f"no lid geometry for '{object_name}'; known: {sorted(OBJECT_GEOMETRY)}"
-            )
+        geom = GeometryOf(object_name)
         near_miss = None
         if kind != POSITIVE:
-            kinds = NEAR_MISS_KINDS[skill]
+            kinds = NearMissKinds(object_name, skill)
             if kind not in kinds:
                 raise ValueError(
                     f"unknown {skill} near-miss kind '{kind}'; known: {sorted(kinds)}"
                 )
             near_miss = kinds[kind]
-        geom = OBJECT_GEOMETRY[object_name]
         s = self.style
 
         def rng(stream: str) -> np.random.Generator:
             return self.Rng(object_name, skill, index, attempt, stream)
 
         params = self.DrawParams(skill, rng("nominal"))
+        if isinstance(geom, DrawerGeometry):
+            to = s.drawer_open_to if skill == "open" else s.drawer_close_to
+            params = dc.replace(params, sweep_to=_u(rng("drawer"), to))
         kind_rng = rng(f"near_miss:{kind}")
         if near_miss is not None and near_miss.params is not None:
             params = near_miss.params(params, kind_rng)
-        d = _Draft.FromPath(lid_path(geom, skill, params))
+        d = _Draft.FromPath(object_path(geom, skill, params))
         extras = rng("extras")
         # Hesitation mid-sweep (drawn for every plan so the streams line up).
         hesitate = extras.random() < s.hesitation_prob
@@ -997,23 +1131,40 @@ class Outcome:
         return POSITIVE if self.success else NEAR_MISS
 
     def progress(self, skill: str) -> float:
-        """How far the lid moved toward the goal at best [rad]."""
+        """How far the lid [rad] or drawer [m] moved toward the goal at best."""
         if skill == "open":
             return self.max_opening - self.start_opening
         return self.start_opening - self.min_opening
 
 
-def LabelOutcome(skill: str, final_opening: float, displacement: float) -> bool:
-    """Success by physics: for ``open`` final lid angle > :data:`OPEN_SUCCESS_ANGLE`,
-    for ``close`` < :data:`CLOSE_SUCCESS_ANGLE`; and the box moved less than
-    :data:`MAX_DISPLACEMENT`."""
-    if skill == "open":
-        lid_ok = final_opening > OPEN_SUCCESS_ANGLE
-    elif skill == "close":
-        lid_ok = final_opening < CLOSE_SUCCESS_ANGLE
-    else:
+def SuccessThreshold(skill: str, object_name: str | None = None) -> float:
+    """The final opening a success must pass: above it for ``open``, below it for
+    ``close``. Lids (and ``object_name=None``): :data:`OPEN_SUCCESS_ANGLE` /
+    :data:`CLOSE_SUCCESS_ANGLE` [rad]; drawers: :data:`DRAWER_OPEN_SUCCESS` /
+    :data:`DRAWER_CLOSE_SUCCESS` [m]."""
+    if skill not in ("open", "close"):
         raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-    return bool(lid_ok and displacement < MAX_DISPLACEMENT)
+    drawer = object_name is not None and isinstance(
+        GeometryOf(object_name), DrawerGeometry
+    )
+    if drawer:
+        return DRAWER_OPEN_SUCCESS if skill == "open" else DRAWER_CLOSE_SUCCESS
+    return OPEN_SUCCESS_ANGLE if skill == "open" else CLOSE_SUCCESS_ANGLE
+
+
+def LabelOutcome(
+    skill: str,
+    final_opening: float,
+    displacement: float,
+    object_name: str | None = None,
+) -> bool:
+    """Success by physics: for ``open`` the final opening above
+    :func:`SuccessThreshold` (lids: :data:`OPEN_SUCCESS_ANGLE`), for ``close``
+    below it (lids: :data:`CLOSE_SUCCESS_ANGLE`; a drawer's in metres); and the
+    object moved less than :data:`MAX_DISPLACEMENT`."""
+    threshold = SuccessThreshold(skill, object_name)
+    ok = final_opening > threshold if skill == "open" else final_opening < threshold
+    return bool(ok and displacement < MAX_DISPLACEMENT)
 
 
 def OutcomeOf(result: EpisodeResult, object_name: str, skill: str) -> Outcome:
@@ -1022,7 +1173,7 @@ def OutcomeOf(result: EpisodeResult, object_name: str, skill: str) -> Outcome:
     final = result.final_opening[object_name]
     moved = result.object_displacement[object_name]
     return Outcome(
-        success=LabelOutcome(skill, final, moved),
+        success=LabelOutcome(skill, final, moved, object_name),
         final_opening=float(final),
         start_opening=float(log[0]) if len(log) else float("nan"),
         max_opening=float(np.max(log)) if len(log) else float(final),
@@ -1095,24 +1246,27 @@ class TeacherDemonstration:
 
 def Mismatch(plan: DemoPlan, outcome: Outcome) -> str | None:
     """Why a recording disagrees with its plan's intent, or None when it agrees."""
+    drawer = isinstance(GeometryOf(plan.object_name), DrawerGeometry)
+    what, unit = ("drawer", "m") if drawer else ("lid", "rad")
     if plan.intent == POSITIVE:
         if outcome.success:
             return None
         return (
-            f"positive failed: final {plan.skill} angle {outcome.final_opening:.3f} "
-            f"rad, box moved {outcome.displacement * 100:.1f} cm"
+            f"positive failed: final {plan.skill} {what} opening "
+            f"{outcome.final_opening:.3f} {unit}, box moved "
+            f"{outcome.displacement * 100:.1f} cm"
         )
     if outcome.success:
         return (
-            f"near-miss '{plan.kind}' succeeded: final angle "
-            f"{outcome.final_opening:.3f} rad"
+            f"near-miss '{plan.kind}' succeeded: final {what} opening "
+            f"{outcome.final_opening:.3f} {unit}"
         )
-    need = NEAR_MISS_KINDS[plan.skill][plan.kind].min_progress
+    need = NearMissKinds(plan.object_name, plan.skill)[plan.kind].min_progress
     got = outcome.progress(plan.skill)
     if got < need:
         return (
-            f"near-miss '{plan.kind}' not close enough: lid moved {got:.3f} rad "
-            f"toward the goal, wants {need:.3f}"
+            f"near-miss '{plan.kind}' not close enough: {what} moved {got:.3f} "
+            f"{unit} toward the goal, wants {need:.3f}"
         )
     return None
 
@@ -1138,8 +1292,7 @@ def RecordDemonstration(
     the intent. ``sample_times(plan) -> list of times`` (optional) makes the run
     sample the runner's frames (perception) at those times.
     """
-    geom = OBJECT_GEOMETRY[object_name]
-    start = 0.0 if skill == "open" else geom.max_angle
+    start = StartOpening(object_name, skill)
     rejected: list[str] = []
     for attempt in range(max_attempts):
         plan = teacher.Plan(object_name, skill, index, kind=kind, attempt=attempt)
@@ -1196,7 +1349,7 @@ def RecordDemonstrations(
     Demonstration ``i`` is given by ``teachers[i % len(teachers)]``; the near-miss
     kinds cycle through ``near_miss_kinds`` (default: all of the skill's).
     """
-    kinds = near_miss_kinds or list(NEAR_MISS_KINDS[skill])
+    kinds = near_miss_kinds or list(NearMissKinds(object_name, skill))
     positives, near_misses = [], []
     for i in range(count):
         teacher = teachers[i % len(teachers)]

@@ -319,3 +319,77 @@ def test_drake_models_panda_variant_when_downloadable():
         raise
     station = MakeStation(scenario, include_cameras=False)
     assert station.HasInputPort("panda.X_WE_desired")
+
+
+# ------------------------------------------------------------------ more objects
+
+NEW_OBJECTS = ("sqr1", "oct1", "drawer")
+
+
+def test_drawer_geometry_table_matches_the_model():
+    import re
+
+    from lfd_drake.scripted import DRAWER_GEOMETRY
+
+    plant, parser = _parser()
+    parser.AddModels(str(MODELS_DIR / "drawer.sdf"))
+    plant.Finalize()
+    geom = DRAWER_GEOMETRY["drawer"]
+    slide = plant.GetJointByName("drawer_slide")
+    assert slide.type_name() == "prismatic"
+    np.testing.assert_allclose(slide.translation_axis(), [-1.0, 0.0, 0.0])
+    assert slide.position_lower_limits()[0] == 0.0
+    assert slide.position_upper_limits()[0] == pytest.approx(geom.max_opening)
+    assert slide.default_damping() > 0 and geom.close_start < geom.max_opening
+    text = (MODELS_DIR / "drawer.sdf").read_text()
+
+    def pose_size(name):
+        block = text[text.index(f'<collision name="{name}">') :]
+        pose = [float(v) for v in re.search(r"<pose>([^<]+)</pose>", block)[1].split()]
+        size = [float(v) for v in re.search(r"<size>([^<]+)</size>", block)[1].split()]
+        return pose, size
+
+    pose, size = pose_size("handle_bar_collision")
+    assert pose[0] + size[0] / 2 == pytest.approx(geom.bar_inner_x(0.0), abs=1e-6)
+    assert pose[0] - size[0] / 2 == pytest.approx(geom.bar_outer_x(0.0), abs=1e-6)
+    assert pose[2] == pytest.approx(geom.handle_z)
+    pose, size = pose_size("front_collision")
+    assert pose[0] - size[0] / 2 == pytest.approx(geom.front_x, abs=1e-6)
+    pose, size = pose_size("left_wall_collision")
+    assert pose[1] + size[1] / 2 == pytest.approx(geom.half_width, abs=1e-6)
+
+
+@pytest.mark.parametrize("skill", ["open", "close"])
+@pytest.mark.parametrize("object_name", NEW_OBJECTS)
+def test_new_objects_scripted_path_reaches_success(object_name, skill):
+    from lfd_drake.scripted import StartOpening
+    from lfd_drake.teachers import LabelOutcome
+
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
+    result = runner.RunScripted(object_name, skill, rng=np.random.default_rng(3))
+    start = result.openings[object_name][0]
+    assert start == pytest.approx(StartOpening(object_name, skill), abs=0.01)
+    final = result.final_opening[object_name]
+    moved = result.object_displacement[object_name]
+    assert LabelOutcome(skill, final, moved, object_name), (final, moved)
+    assert moved < 0.01
+
+
+@pytest.mark.parametrize("object_name", NEW_OBJECTS)
+def test_new_objects_are_segmented_and_posed(object_name):
+    from lfd_drake.perception.evaluate import PerceptionProbe
+
+    scenario = LoadScenario(
+        filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml",
+        data="cameras: {camera: {rgb: false}}",
+    )
+    probe = PerceptionProbe(scenario, object_name)
+    rng = np.random.default_rng(11)
+    for k in range(2):
+        view = probe.View(rng, arm_near_box=(k == 1))
+        assert view["pose_valid"]
+        assert np.count_nonzero(np.isin(view["label"], probe.object_ids)) > 3000
+        score = probe.Score(view)
+        assert score["iou"] >= 0.9, score
+        assert score["pos_err_cm"] <= 1.0 and score["yaw_err_deg"] <= 3.0, score

@@ -414,3 +414,98 @@ def test_lid_path_names_the_lid_angle_it_follows():
     assert np.isnan(path.thetas[0]) and np.isnan(path.thetas[-1])
     with pytest.raises(ValueError, match="skill"):
         lid_path(geom, "pour")
+
+
+# ------------------------------------------------------------------ more objects
+
+
+@pytest.fixture(scope="module")
+def drawer_runner():
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / "drawer.scenario.yaml")
+    return EpisodeRunner(scenario, include_cameras=False, record_period=None)
+
+
+def test_drawer_thresholds_kinds_and_labels():
+    from lfd_drake.teachers import (
+        DRAWER_CLOSE_SUCCESS,
+        DRAWER_OPEN_SUCCESS,
+        NearMissKinds,
+        SuccessThreshold,
+    )
+
+    assert SuccessThreshold("open", "drawer") == DRAWER_OPEN_SUCCESS == 0.08
+    assert SuccessThreshold("close", "drawer") == DRAWER_CLOSE_SUCCESS == 0.01
+    assert SuccessThreshold("open", "oct1") == OPEN_SUCCESS_ANGLE
+    # A drawer's opening is in metres: 0.1 m open is a success, 0.1 rad is not.
+    assert LabelOutcome("open", 0.1, 0.0, "drawer")
+    assert not LabelOutcome("open", 0.1, 0.0, "sqr1")
+    assert not LabelOutcome("open", 0.1, 0.03, "drawer")
+    assert LabelOutcome("close", 0.005, 0.0, "drawer")
+    assert not LabelOutcome("close", 0.02, 0.0, "drawer")
+    for skill in SKILLS:
+        assert NearMissKinds("oct1", skill) is NEAR_MISS_KINDS[skill]
+        kinds = NearMissKinds("drawer", skill)
+        assert len(kinds) == 3 and not set(kinds) & {"ajar", "dropped", "fell_back"}
+        for kind in (POSITIVE, *kinds):
+            plan = Teacher("sloppy", 2).Plan("drawer", skill, 0, kind=kind)
+            assert plan.object_name == "drawer" and plan.kind == kind
+            assert np.nanmax(plan.thetas) <= 0.25  # openings in metres
+    with pytest.raises(ValueError, match="known"):
+        Teacher("quick", 0).Plan("no_such_box", "open", 0)
+
+
+@pytest.mark.parametrize(
+    "skill, kind, style",
+    [
+        ("open", POSITIVE, "careful"),
+        ("open", "slipped", "quick"),
+        ("open", "dragged", "sloppy"),
+        ("close", POSITIVE, "sloppy"),
+        ("close", "stopped_short", "hesitant"),
+        ("close", "shoved", "quick"),
+    ],
+)
+def test_drawer_demonstrations_are_labelled_by_physics(
+    drawer_runner, skill, kind, style, caplog
+):
+    from lfd_drake.teachers import NearMissKinds, SuccessThreshold
+
+    caplog.set_level(logging.WARNING)
+    demo = RecordDemonstration(
+        drawer_runner, Teacher(style, 7), "drawer", skill, 0, kind=kind
+    )
+    threshold = SuccessThreshold(skill, "drawer")
+    if skill == "open":
+        assert demo.openings[0] < 0.005
+    else:
+        assert demo.openings[0] > 0.11
+    if kind == POSITIVE:
+        assert demo.success and demo.displacement < MAX_DISPLACEMENT
+        if skill == "open":
+            assert demo.final_opening >= threshold
+        else:
+            assert demo.final_opening <= threshold
+        _no_diff_ik_trouble(caplog)
+        return
+    assert not demo.success and demo.near_miss_kind == kind
+    assert demo.progress >= NearMissKinds("drawer", skill)[kind].min_progress
+    if kind in ("dragged", "shoved"):  # the goal reached, the cabinet moved
+        assert demo.displacement > MAX_DISPLACEMENT
+    elif skill == "open":
+        assert demo.final_opening < threshold
+    else:
+        assert demo.final_opening > threshold
+
+
+@pytest.mark.parametrize("object_name", ["sqr1", "oct1"])
+def test_new_boxes_positive_and_near_miss(object_name):
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
+    teacher = Teacher("hesitant", 4)
+    positive = RecordDemonstration(runner, teacher, object_name, "open", 1)
+    assert positive.success and positive.final_opening > OPEN_SUCCESS_ANGLE
+    near_miss = RecordDemonstration(
+        runner, teacher, object_name, "close", 1, kind="fell_back"
+    )
+    assert not near_miss.success and near_miss.final_opening > CLOSE_SUCCESS_ANGLE
+    assert near_miss.outcome.min_opening < 1.9

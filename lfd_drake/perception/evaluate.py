@@ -18,8 +18,8 @@ class PerceptionProbe:
     """Renders views of one object with the station camera and scores perception.
 
     Each :meth:`View` draws the object pose from the scenario's distribution, the
-    lid angle uniformly, and the arm either at home or near the box (a pose of the
-    scripted paths, by IK), then renders noisy depth + labels.
+    lid angle (a drawer's opening) uniformly, and the arm either at home or near
+    the box (a pose of the scripted paths, by IK), then renders noisy depth + labels.
     """
 
     def __init__(self, scenario, object_name: str, pcae=None) -> None:
@@ -74,12 +74,7 @@ class PerceptionProbe:
         X_WO: RigidTransform | None = None,
     ) -> dict:
         """Renders one view; returns images, ground truth and perception outputs."""
-        from lfd_drake.scripted import (
-            OBJECT_GEOMETRY,
-            close_lid_keyposes,
-            open_lid_keyposes,
-            to_world,
-        )
+        from lfd_drake.scripted import GeometryOf, object_path, to_world
         from lfd_drake.station import ResetRobot, SolveInverseKinematics
 
         o = self.obj
@@ -90,15 +85,15 @@ class PerceptionProbe:
                 [rng.uniform(*o.x_range), rng.uniform(*o.y_range), 0.0],
             )
         self.plant.SetFreeBodyPose(self.plant_context, self._base, X_WO)
-        geom = OBJECT_GEOMETRY[self.object_name]
-        angle = rng.uniform(0, geom.max_angle) if lid_angle is None else lid_angle
+        geom = GeometryOf(self.object_name)
+        angle = rng.uniform(0, geom.max_opening) if lid_angle is None else lid_angle
         q = self.plant.GetPositions(self.plant_context).copy()
         q[self._hinge.position_start()] = angle
         self.plant.SetPositions(self.plant_context, q)
         q_arm = None
         if arm_near_box:
-            fn = open_lid_keyposes if angle < 1.0 else close_lid_keyposes
-            _, poses, names = fn(geom)
+            skill = "open" if angle < 0.5 * geom.max_opening else "close"
+            _, poses, names = object_path(geom, skill).as_tuple()
             pick = [i for i, n in enumerate(names) if n in ("approach", "start")]
             X_WE = to_world(X_WO, [poses[int(rng.choice(pick))]])[0]
             q_arm = SolveInverseKinematics(

@@ -100,6 +100,14 @@ class PoseConfig:
     #: behind the hinge-side wall [m].
     edge_quantile: float = 0.99
     back_overhang: float = 0.005
+    #: Rotational symmetry of the footprint [deg]: the fitted rectangle's yaw is
+    #: taken modulo this, nearest the prior (90: rectangle; 45: octagon).
+    symmetry_deg: float = 90.0
+    #: When set, the yaw is instead searched within this many degrees of the
+    #: prior (0.5 deg steps) for the smallest bounding box of the footprint: for
+    #: shapes whose occluded footprint's minimum-area rectangle can turn far from
+    #: the true edges (an octagon, a cabinet with the arm in front).
+    yaw_window_deg: float | None = None
     #: The pose is fitted to at most this many of the cloud's points (strided).
     max_points: int = 5000
 
@@ -392,7 +400,11 @@ class ObjectPoseEstimator(LeafSystem):
             F = P[:, :2]
         rect = min_area_rectangle(F, c.quantile)
         prior = np.radians(c.yaw_prior_deg)
-        yaw = rect.yaw + np.round((prior - rect.yaw) / (np.pi / 2)) * (np.pi / 2)
+        if c.yaw_window_deg is not None:
+            yaw = self._windowed_yaw(F, prior, np.radians(c.yaw_window_deg))
+        else:
+            period = np.radians(c.symmetry_deg)
+            yaw = rect.yaw + np.round((prior - rect.yaw) / period) * period
         R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
         local = (F - rect.centre) @ R
         # Robust extremes: depth noise makes the plain max an outlier.
@@ -407,6 +419,20 @@ class ObjectPoseEstimator(LeafSystem):
         centre = rect.centre + R @ np.array([cx, cy])
         yaw = float(np.pi - np.mod(np.pi - yaw, 2 * np.pi))
         return yaw_to_X_WO(centre[0], centre[1], yaw, c.table_height)
+
+    def _windowed_yaw(self, F: np.ndarray, prior: float, window: float) -> float:
+        """The yaw within ``window`` of ``prior`` whose bounding polygon of the
+        footprint points is smallest: the product of the robust (quantile)
+        widths across the footprint's edge normals, every ``symmetry_deg`` (two
+        for a rectangle: the bounding box's area; four for an octagon)."""
+        c = self._config
+        yaws = prior + np.arange(-window, window + 1e-9, np.radians(0.5))
+        normals = np.arange(0.0, np.pi - 1e-9, np.radians(c.symmetry_deg))
+        angles = yaws[:, None] + normals[None, :]  # (yaws, normals)
+        u = F @ np.stack([np.cos(angles.ravel()), np.sin(angles.ravel())])
+        lo, hi = np.quantile(u, [c.quantile, 1.0 - c.quantile], axis=0)
+        score = np.log(hi - lo + 1e-9).reshape(angles.shape).sum(axis=1)
+        return float(yaws[int(np.argmin(score))])
 
     def _CalcEstimate(self, context: Context, value: AbstractValue) -> None:
         points = self._cloud_input.Eval(context).xyzs().T
@@ -537,15 +563,21 @@ def SegmentationConfigFor(scenario, object_name: str) -> SegmentationConfig:
 
 
 def PoseConfigFor(scenario, object_name: str) -> PoseConfig:
-    """Pose settings with the object's yaw prior and body depth."""
-    from lfd_drake.scripted import OBJECT_GEOMETRY
+    """Pose settings with the object's yaw prior and footprint."""
+    from lfd_drake.scripted import GeometryOf
 
     obj = next(o for o in scenario.objects if o.name == object_name)
-    geom = OBJECT_GEOMETRY.get(object_name)
+    try:
+        geom = GeometryOf(object_name)
+    except ValueError:
+        return PoseConfig(yaw_prior_deg=float(np.mean(obj.yaw_range_deg)))
     return PoseConfig(
         yaw_prior_deg=float(np.mean(obj.yaw_range_deg)),
-        body_depth=2 * geom.hinge_x if geom is not None else None,
-        body_width=2 * geom.half_width if geom is not None else None,
+        body_depth=geom.body_depth,
+        body_width=geom.body_width,
+        back_overhang=geom.back_overhang,
+        symmetry_deg=geom.footprint_symmetry_deg,
+        yaw_window_deg=geom.yaw_window_deg,
     )
 
 
