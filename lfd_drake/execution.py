@@ -30,6 +30,10 @@ Failures never take the batch down:
   (``"WorkerCrashed: exit code 3"``) while the innocent ones complete. On Ray, tasks
   run with ``max_retries=0`` and ``ray.exceptions.*`` become errors.
 
+A batch started by a job of the local or Ray backend with ``backend="local"`` runs
+serially inside that worker (the outer batch already keeps the cores busy; no
+pool of pools).
+
 Resume: with ``resume=PATH`` every finished job is appended to a journal (one JSON
 line per job, its value pickled in base64, flushed and fsync'ed; a torn last line
 after a kill is skipped). A re-run returns the journaled results of finished keys
@@ -187,10 +191,18 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
-def _execute(job: Job, marker: str | None = None) -> JobResult:
+#: True in a worker process of the local or Ray backend (set by its first job).
+_IN_WORKER = False
+
+
+def _execute(job: Job, marker: str | None = None, worker: bool = False) -> JobResult:
     """Runs one job where it lands (worker or main process); never raises for an
     ``Exception`` of the job. ``marker``: a file created when the job starts (the
-    local backend blames a crash on the jobs that had started)."""
+    local backend blames a crash on the jobs that had started). ``worker``: this
+    is a worker process (nested ``local`` batches then run serially in it)."""
+    global _IN_WORKER
+    if worker:
+        _IN_WORKER = True
     if marker is not None:
         Path(marker).touch()
     t0 = time.perf_counter()
@@ -263,10 +275,13 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
             if pending:
                 ex = _local_executor(workers)
                 for job in pending:
-                    futures[ex.submit(_execute, job, marker[job.key])] = (job, False)
+                    futures[ex.submit(_execute, job, marker[job.key], True)] = (
+                        job,
+                        False,
+                    )
             for job in suspects:
                 solos.append(ProcessPoolExecutor(max_workers=1, env=dict(_WORKER_ENV)))
-                futures[solos[-1].submit(_execute, job)] = (job, True)
+                futures[solos[-1].submit(_execute, job, None, True)] = (job, True)
             broken: list[Job] = []
             crash: BaseException | None = None
             try:
@@ -368,7 +383,7 @@ def _run_ray(
     with _ray_session(workers, address):
         if _RAY_REMOTE is None:
             _RAY_REMOTE = ray.remote(num_cpus=1, max_retries=0)(_execute)
-        refs = {_RAY_REMOTE.remote(job): job for job in jobs}
+        refs = {_RAY_REMOTE.remote(job, None, True): job for job in jobs}
         waiting = list(refs)
         try:
             while waiting:
@@ -519,6 +534,8 @@ def iter_jobs(
 
     backend = choose_backend(backend, int(workers), address)
     workers = int(workers)
+    if backend == "local" and _IN_WORKER:
+        backend = "serial"  # a job's own batch: its worker is one of the cores
     jobs = list(jobs)
     seen: set[str] = set()
     for job in jobs:

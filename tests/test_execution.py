@@ -61,6 +61,12 @@ def crashing_job(seed: int) -> None:
     os._exit(3)
 
 
+def nested_job(seeds: list[int]) -> dict:
+    """A job that runs its own local batch (e.g. rollouts inside an RL run)."""
+    inner = run_jobs(_pendulum_jobs(seeds), backend="local", workers=2)
+    return {"pid": os.getpid(), "inner": [r.value for r in inner]}
+
+
 def counted_job(seed: int, log_dir: str, fail_flag: str = "") -> int:
     """Leaves one file per call in ``log_dir`` (proves which jobs ran); raises while
     ``fail_flag`` exists."""
@@ -116,9 +122,15 @@ def test_local_two_workers_same_results_and_survives_crash(serial_reference):
         + [Job("bad", failing_job, {"seed": 7}, seed=7)]
         + [Job("crash", crashing_job, {"seed": 9}, seed=9)]
         + _pendulum_jobs([2, 3])
+        + [Job("nested", nested_job, {"seeds": [0, 1]})]
     )
     res = {r.key: r for r in run_jobs(jobs, backend="local", workers=2)}
     _assert_same([res[f"pend/{s}"] for s in range(4)], serial_reference)
+    # A batch inside a worker runs serially there (no pool of pools), same numbers.
+    nested = res["nested"].value
+    assert [v["pid"] for v in nested["inner"]] == [nested["pid"]] * 2
+    for v, ref in zip(nested["inner"], serial_reference[:2], strict=True):
+        np.testing.assert_array_equal(v["state"], ref.value["state"])
     assert res["bad"].error == "ValueError: diverged at seed 7"
     assert res["bad"].seed == 7
     assert res["crash"].error == "WorkerCrashed: exit code 3"

@@ -2,7 +2,7 @@
 behind ``scenarios/open_box.py`` / ``close_box.py``.
 
 ``lfd-drake experiment rl --skill open --mode continuous --methods ours,pca,umap
---runs N --out OUT [--data DIR] [--quick] [--jobs J] [--json]``.
+--runs N --out OUT [--data DIR] [--quick] [--workers J] [--backend B] [--json]``.
 
 One *run* of one *method* (:func:`run_one`):
 
@@ -171,10 +171,13 @@ def prepare_demos(
     data: str | Path | None = None,
     *,
     progress: bool = True,
+    execution: dict[str, Any] | None = None,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[Any], dict]:
     """The task's positives (``(features, actions)``, observed frames) and the
     imperfect teacher's :class:`~lfd_drake.rl.ActionDemo` s; records what is
-    missing (module docstring). Returns them and timings."""
+    missing (module docstring), the positives with ``execution`` (``backend``,
+    ``workers``, ``address`` of :func:`lfd_drake.execution.run_jobs`; default
+    serial). Returns them and timings."""
     import torch
 
     from lfd_drake.experiments.monitoring import load_tasks
@@ -203,7 +206,15 @@ def prepare_demos(
             settings.record_seed,
             scenario_file=settings.scenario_file,
         )
-        rec = RecordSet(data, jobs, progress=progress)
+        ex = execution or {}
+        rec = RecordSet(
+            data,
+            jobs,
+            n_jobs=int(ex.get("workers", 1)),
+            backend=ex.get("backend"),
+            address=ex.get("address"),
+            progress=progress,
+        )
         if rec["failed"]:
             raise RuntimeError(f"recording failed: {rec['failed']}")
     (task,) = load_tasks(data, sets=[settings.task])
@@ -559,10 +570,17 @@ def run_rl_experiment(
     jobs: int = 1,
     progress: bool = True,
     plots: bool = True,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """All (method, run) pairs; resumable (module docstring). Returns the summary."""
-    from joblib import Parallel, delayed
+    """All (method, run) pairs; resumable (module docstring). Returns the summary.
 
+    The runs (and the recording of missing positives) go through
+    :func:`lfd_drake.execution.run_jobs`: ``jobs`` workers on ``backend`` (default
+    ``local`` if ``jobs`` > 1, ``ray`` with an ``address``, else ``serial``); each
+    run is appended to ``results.jsonl`` as it finishes, a run whose worker crashes
+    is recorded as failed and the others go on."""
+    from lfd_drake.execution import Job, choose_backend, iter_jobs
     from lfd_drake.experiments.monitoring import expand_methods
     from lfd_drake.fileio import atomic_write_text
 
@@ -570,8 +588,10 @@ def run_rl_experiment(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    backend = choose_backend(backend, int(jobs), address)
+    execution = {"backend": backend, "workers": int(jobs), "address": address}
     positives, imperfect, data_info = prepare_demos(
-        out, settings, data, progress=progress
+        out, settings, data, progress=progress, execution=execution
     )
     results = out / RESULTS_FILE
     want = dc.asdict(settings)
@@ -582,26 +602,42 @@ def run_rl_experiment(
     }
     seeds = list(range(first_seed, first_seed + int(runs)))
     todo = [(m, s) for m in methods for s in seeds if (m, s) not in done]
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(todo), desc="rl runs", disable=not progress)
-    errors = []
-    for start in range(0, len(todo), max(1, jobs)):
-        chunk = todo[start : start + max(1, jobs)]
-        recs = Parallel(n_jobs=jobs)(
-            delayed(_run_job)(
-                m, s, settings, positives, imperfect, str(out / "runs" / f"{m}_s{s}")
-            )
-            for m, s in chunk
+    work = [
+        Job(
+            f"{m}_s{s}",
+            _run_job,
+            dict(
+                method=m,
+                seed=s,
+                settings=settings,
+                positives=positives,
+                imperfect=imperfect,
+                out=str(out / "runs" / f"{m}_s{s}"),
+            ),
+            seed=s,
         )
-        for rec in recs:
-            _append_line(results, rec)
-            if rec.get("error"):
-                errors.append(rec)
-            else:
-                done[(rec["method"], int(rec["seed"]))] = rec
-        bar.update(len(chunk))
-    bar.close()
+        for m, s in todo
+    ]
+    by_key = {w.key: w for w in work}
+    errors = []
+    for res in iter_jobs(work, **execution, progress="rl runs" if progress else False):
+        if res.ok:
+            rec = res.value
+        else:  # the worker died (_run_job returns its own errors)
+            job = by_key[res.key]
+            rec = {
+                "method": job.kwargs["method"],
+                "seed": int(job.seed),
+                "task": settings.task,
+                "settings": dc.asdict(settings),
+                "error": res.error,
+                "traceback": (res.traceback or [])[-6:],
+            }
+        _append_line(results, rec)
+        if rec.get("error"):
+            errors.append(rec)
+        else:
+            done[(rec["method"], int(rec["seed"]))] = rec
     records = [done[(m, s)] for m in methods for s in seeds if (m, s) in done]
     per_method = summarize(records, methods)
     summary = {
@@ -681,7 +717,9 @@ def rl_main(args: argparse.Namespace) -> int:
         args.runs,
         data=args.data,
         first_seed=args.first_seed,
-        jobs=args.jobs,
+        jobs=args.workers,
+        backend=args.backend,
+        address=args.address,
         progress=not (args.quiet or args.json),
         plots=not args.no_plots,
     )
@@ -711,7 +749,9 @@ def register_rl(experiment_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, default=3, help="runs per method (seeds)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--out", required=True, metavar="OUT")
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes")
+    from lfd_drake.execution import add_backend_arguments
+
+    add_backend_arguments(p)
     _add_common(p)
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
