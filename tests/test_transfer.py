@@ -317,6 +317,58 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
     assert mine["best_epoch"] == mon["best_epoch"]
 
 
+def _write_rgb_sidecars(data_dir: Path) -> None:
+    """A second feature domain of the same frames: 48-D features, a nonlinear and
+    noisier function of the same progress (as stored in the PCAE features)."""
+    from lfd_drake.dataset import load_dataset
+    from lfd_drake.dataset_features import _write_sidecar, features_path, source_crc
+
+    w = np.random.default_rng(11).normal(size=(128, 48)) / np.sqrt(128)
+    by_set: dict[tuple, dict[int, dict]] = {}
+    for d in load_dataset(data_dir, clouds=False):
+        rng = np.random.default_rng(d.demo_index)
+        x = np.tanh(np.asarray(d.features, np.float64) @ w)
+        x += 0.2 * rng.normal(size=x.shape)
+        by_set.setdefault(d.set_key, {})[d.demo_index] = {
+            "n_frames": len(d.time),
+            "source_crc": source_crc(d.time, d.q),
+            "observed": np.ones(len(d.time), bool),
+            "features_rgb": x.astype(np.float32),
+        }
+    for key, demos in by_set.items():
+        path = features_path(data_dir, key)
+        path.parent.mkdir(exist_ok=True)
+        _write_sidecar(path, key, "_".join(key) + ".h5", demos)
+
+
+def test_domain_adaptation_runs_and_beats_untrained_encoder(tmp_path):
+    data = make_dataset(tmp_path / "data")
+    _write_rgb_sidecars(data)
+    out = tmp_path / "out"
+    summ = run_transfer(
+        data, "domain", "all,2", seeds=1, out=out, sets="box1_open_keyframe",
+        **SETTINGS,
+    )["domain"]  # fmt: skip
+    assert summ["features"] == "rgb"
+    assert [(p["source"], p["target"]) for p in summ["pairs"]] == [
+        ("box1_open_keyframe", "box1_open_keyframe")
+    ]
+    lines = [json.loads(s) for s in (out / RESULTS_FILE).read_text().splitlines()]
+    assert {r["method"] for r in lines} == {"scratch:rgb", "domain:box1_open_keyframe"}
+    assert len(lines) == 2 * 2 and all(r["error"] is None for r in lines)
+    for r in lines:
+        assert r["features"] == "rgb"
+        if r["arm"] == "domain":
+            # The adapted encoder reproduces the source latents of held-out test
+            # frames better than the same encoder untrained.
+            assert r["test_latent_mse"] < 0.5 * r["test_latent_mse_untrained"]
+            assert r["n_source_train"] == 4
+            assert r["n_target_train"] == (2 if r["limit"] == 2 else 4)
+    table = (out / "table_domain.txt").read_text()
+    assert "box1_open: pcae -> rgb" in table
+    assert (out / "fig8_5_domain.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_experiment_resumes_and_cli(run, data_dir, capsys):
     out, _ = run
     n_lines = len((out / RESULTS_FILE).read_text().splitlines())
@@ -345,10 +397,6 @@ def test_experiment_resumes_and_cli(run, data_dir, capsys):
         == json.loads((out / "summary_skill.json").read_text())["counts"]["all"]["2"]
     )
 
-    # The domain setting says what it is missing instead of running.
-    args = parser.parse_args(
-        ["experiment", "transfer", "--setting", "domain", "--data", str(data_dir),
-         "--out", str(out)]
-    )  # fmt: skip
-    assert args.func(args) == 2
-    assert "domain setting" in capsys.readouterr().err
+    # The domain setting needs target-domain features: none here.
+    with pytest.raises(ValueError, match="no sets with rgb features"):
+        run_transfer(data_dir, "domain", "2", seeds=1, out=out, **SETTINGS)

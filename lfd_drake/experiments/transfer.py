@@ -42,8 +42,19 @@ Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
      on the target's validation positives; the goal HMM is fitted on the union's
      latents too (the thesis trains "the model on the combined data": one skill, two
      objects).
-   * ``domain``: perceptual domain adaptation (8.3); needs a second feature domain
-     of the same demos, see :func:`_domain_unavailable`.
+   * ``domain`` (perceptual domain adaptation, 8.3; pairs: every task that has
+     target-domain features, by default ``rgb``, the ImageNet-CNN features of the
+     unsegmented colour image from ``lfd-drake dataset features``): the source
+     model is trained as the monitoring experiment trains "ours" on the task's
+     PCAE features (full training split, epoch selection); a new Encoder on the
+     target-domain features is trained with an MSE loss to reproduce the source
+     Encoder's latents of the same frames of the **limited** training demos
+     (:class:`~lfd_drake.learning.domain.DomainAdaptedEncoder`, lowest validation
+     MSE kept), and the source goal HMM classifies its latents. "Without
+     transfer" is the thesis model trained from scratch on the target-domain
+     features of the limited demos (``scratch:rgb``). The limit counts the
+     target-domain training demos; the source domain keeps its full training
+     split (the premise of 8.3: demos were recorded with the source sensor).
 
 4. Accuracy on the target's test positives + near-misses (normal threshold; the
    optimal one is stored too).
@@ -150,6 +161,11 @@ TITLES = {
     "object": "same skill - different object",
     "domain": "perceptual domain adaptation",
 }
+#: Features of the source domain (and of the skill / object settings).
+SOURCE_FEATURES = "pcae"
+#: Default target domain of the domain setting (thesis 8.3: CNN features of the
+#: unsegmented colour image).
+DOMAIN_FEATURES = "rgb"
 #: Version of the record layout in results.jsonl.
 RECORD_VERSION = 1
 #: Stream of (seed, target) that orders the training positives for the limits.
@@ -200,20 +216,30 @@ class TransferSettings:
 
 @dc.dataclass(frozen=True, order=True)
 class TransferJob:
-    """One unit of work: an arm (``scratch``, ``skill``, ``object``) for a target,
-    (a source) and a seed, computing the given limits (``None`` = all); one record
-    per limit. The skill arm's source model is trained once per job."""
+    """One unit of work: an arm (``scratch``, ``skill``, ``object``, ``domain``) for
+    a target, (a source) and a seed, computing the given limits (``None`` = all);
+    one record per limit. The skill and domain arms' source model is trained once
+    per job. ``features``: the target's perceptual features (``pcae``, or the
+    target domain's, e.g. ``rgb``, for ``domain`` and its ``scratch``)."""
 
     arm: str
     target: str
     seed: int
     source: str = ""
     limits: tuple[int | None, ...] = ()
+    features: str = SOURCE_FEATURES
 
     @property
     def method(self) -> str:
-        """The record's ``method``: ``scratch`` or ``{arm}:{source}``."""
-        return "scratch" if self.arm == "scratch" else f"{self.arm}:{self.source}"
+        """The record's ``method``: ``scratch`` (``scratch:{features}`` off the
+        PCAE domain) or ``{arm}:{source}``."""
+        if self.arm == "scratch":
+            return _scratch_method(self.features)
+        return f"{self.arm}:{self.source}"
+
+
+def _scratch_method(features: str) -> str:
+    return "scratch" if features == SOURCE_FEATURES else f"scratch:{features}"
 
 
 def _limit_key(limit: int | None) -> int:
@@ -278,25 +304,72 @@ def _evaluate(rep: Any, hmm: Any, test: Sequence[Any], nm: Sequence[Any]) -> dic
 
 
 def _pretrain_source(
-    source: TaskData, seed: int, ms: MonitoringSettings
-) -> tuple[Any, dict[str, Any]]:
-    """The source model of the skill arm: the monitoring experiment's "ours" on the
-    source task at this seed (training split, epoch selection on validation)."""
+    source: TaskData, seed: int, ms: MonitoringSettings, keep_hmm: bool = False
+) -> tuple[Any, ...]:
+    """The source model of the skill and domain arms: the monitoring experiment's
+    "ours" on the source task at this seed (training split, epoch selection on
+    validation). Returns ``(model, info)``, or ``(model, goal HMM, info)`` with
+    ``keep_hmm``."""
     split = split_indices(
         len(source.positives), len(source.near_misses), seed, source.name
     )
     train = [source.positives[i] for i in split["train"]]
     val = [source.positives[i] for i in split["val"]]
     rep = _make_rep("ours", source.mode, _derived_seed(seed, source.name, 2), ms)
-    rep, _, info = _fit_representation(
+    rep, hmm, info = _fit_representation(
         rep, train, val, _derived_seed(seed, source.name, 3), ms
     )
-    return rep, {
+    out = {
         "source_best_epoch": info["best_epoch"],
         "source_train_seconds": float(info["train_seconds"]),
         "n_source_train": len(train),
         "source_train_ids": [source.positive_ids[i] for i in split["train"]],
     }
+    return (rep, hmm, out) if keep_hmm else (rep, out)
+
+
+def _check_paired(source: TaskData, target: TaskData) -> None:
+    """The domain arm needs the same demos, frame by frame, in both domains."""
+    if source.positive_ids != target.positive_ids or [
+        len(x) for x, _ in source.positives
+    ] != [len(x) for x, _ in target.positives]:
+        raise ValueError(
+            f"{target.name}: the {SOURCE_FEATURES} and target-domain positives are "
+            "not the same demos with the same frames"
+        )
+    if source.near_miss_ids != target.near_miss_ids:
+        raise ValueError(f"{target.name}: the two domains' near-misses differ")
+
+
+def _adapt_domain(
+    source_model: Any,
+    train: tuple[list[Any], list[Any]],
+    val: tuple[list[Any], list[Any]],
+    test: tuple[list[Any], list[Any]],
+    seed: int,
+    settings: TransferSettings,
+) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    """Domain arm, one limit: a target-domain Encoder trained to mimic the source
+    model's latents on the limited paired training demos (the epoch with the
+    lowest validation MSE kept); ``train`` / ``val`` / ``test``: (target-domain,
+    source-domain) demo lists. Returns ``(encoder, info, extra record fields)``
+    with the held-out latent MSE of the adapted and of an untrained encoder."""
+    from lfd_drake.learning.domain import DomainAdaptedEncoder
+
+    t0 = time.perf_counter()
+    adapted = DomainAdaptedEncoder(source_model, epochs=settings.epochs, seed=seed).fit(
+        *train, validation=val
+    )
+    seconds = time.perf_counter() - t0
+    fresh = DomainAdaptedEncoder(source_model, epochs=0, seed=seed).fit(*train)
+    info = {"best_epoch": adapted.best_epoch_, "select_history": None}
+    info["train_seconds"] = seconds
+    extra = {
+        "lr": float(adapted.lr),
+        "test_latent_mse": adapted.latent_mse(*test),
+        "test_latent_mse_untrained": fresh.latent_mse(*test),
+    }
+    return adapted, info, extra
 
 
 def _source_train(source: TaskData, seed: int) -> tuple[list[Any], list[int]]:
@@ -336,8 +409,9 @@ def run_transfer_job(
         "data_fingerprint": target.fingerprint,
         "source_fingerprint": source.fingerprint if source is not None else None,
     }
-    if job.arm not in ("scratch", "skill", "object"):
+    if job.arm not in ("scratch", "skill", "object", "domain"):
         return [{**base, "error": f"ValueError: unknown arm {job.arm!r}"}]
+    base["features"] = job.features
     if job.arm != "scratch" and (source is None or source.mode != target.mode):
         return [{**base, "error": "ValueError: transfer needs a source of the mode"}]
     ms = settings.monitoring()
@@ -363,25 +437,48 @@ def run_transfer_job(
                 assert source is not None
                 src_train, src_ids = _source_train(source, job.seed)
                 shared = {"n_source_train": len(src_train), "source_train_ids": src_ids}
+            elif job.arm == "domain":
+                assert source is not None
+                _check_paired(source, target)
+                t0 = time.perf_counter()
+                source_model, source_hmm, shared = _pretrain_source(
+                    source, job.seed, ms, keep_hmm=True
+                )
+                shared["source_seconds"] = time.perf_counter() - t0
+                src_val = [source.positives[i] for i in split["val"]]
+                src_test = [source.positives[i] for i in split["test"]]
             for limit in job.limits:
                 t0 = time.perf_counter()
                 idx = _limited_indices(split, limit)
                 tgt_train = [target.positives[i] for i in idx]
-                rep = _make_rep("ours", target.mode, model_seed, ms)
                 train = tgt_train
-                if job.arm == "skill":
-                    rep = skill_transfer_model(
-                        source_model, rep.config, lr_scale=settings.lr_scale
+                extra: dict[str, Any] = {}
+                if job.arm == "domain":
+                    rep, info, extra = _adapt_domain(
+                        source_model,
+                        (tgt_train, [source.positives[i] for i in idx]),
+                        (val, src_val),
+                        (test, src_test),
+                        model_seed,
+                        settings,
                     )
-                elif job.arm == "object":
-                    train = object_transfer_demos(src_train, tgt_train)
-                rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
+                    hmm = source_hmm
+                else:
+                    rep = _make_rep("ours", target.mode, model_seed, ms)
+                    if job.arm == "skill":
+                        rep = skill_transfer_model(
+                            source_model, rep.config, lr_scale=settings.lr_scale
+                        )
+                    elif job.arm == "object":
+                        train = object_transfer_demos(src_train, tgt_train)
+                    rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
+                    extra["lr"] = float(rep.config.lr)
                 rec = {
                     **base,
                     **shared,
                     "limit": limit,
                     **_evaluate(rep, hmm, test, nm),
-                    "lr": float(rep.config.lr),
+                    **extra,
                     "best_epoch": info["best_epoch"],
                     "select_history": info["select_history"],
                     "train_seconds": float(info["train_seconds"]),
@@ -410,6 +507,18 @@ def run_transfer_job(
     return out
 
 
+def _crashed(res: Any) -> dict[str, Any]:
+    """A failed record for a job whose worker raised or died."""
+    method, task, _ = res.key.split("|")
+    return {
+        "task": task,
+        "method": method,
+        "seed": res.seed,
+        "error": res.error,
+        "traceback": res.traceback,
+    }
+
+
 # --------------------------------------------------------------------------- summary
 
 
@@ -422,6 +531,7 @@ def summarize_transfer(
     seeds: Sequence[int],
     test: str = "welch",
     alpha: float = 0.05,
+    scratch_method: str = "scratch",
 ) -> dict[str, Any]:
     """Per pair and limit: accuracy with / without transfer (mean, std over seeds,
     ``ddof = 0``), the test's p-value and the effect; per limit (all modes and each
@@ -447,16 +557,16 @@ def summarize_transfer(
             both = sorted(
                 s
                 for s in seed_set
-                if (tgt, method, s, k) in got and (tgt, "scratch", s, k) in got
+                if (tgt, method, s, k) in got and (tgt, scratch_method, s, k) in got
             )
             w = [got[(tgt, method, s, k)]["accuracy"] for s in both]
-            wo = [got[(tgt, "scratch", s, k)]["accuracy"] for s in both]
+            wo = [got[(tgt, scratch_method, s, k)]["accuracy"] for s in both]
             cell: dict[str, Any] = {
                 "with": _stats(w),
                 "without": _stats(wo),
                 "seeds": both,
                 "n_target_train": (
-                    got[(tgt, "scratch", both[0], k)]["n_target_train"]
+                    got[(tgt, scratch_method, both[0], k)]["n_target_train"]
                     if both
                     else None
                 ),
@@ -493,6 +603,12 @@ def summarize_transfer(
 
 def _short(task: str) -> str:
     return task.rsplit("_", 1)[0]
+
+
+def _pair_label(summary: dict[str, Any], p: dict[str, Any]) -> str:
+    if summary["setting"] == "domain":
+        return f"{_short(p['target'])}: {SOURCE_FEATURES} -> {summary.get('features')}"
+    return f"{_short(p['source'])} -> {_short(p['target'])}"
 
 
 def format_transfer_tables(summary: dict[str, Any]) -> str:
@@ -536,7 +652,7 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
             t = c.get("test")
             rows.append(
                 [
-                    f"{_short(p['source'])} -> {_short(p['target'])}",
+                    _pair_label(summary, p),
                     p["mode"],
                     lim,
                     str(c["with"]["n"]),
@@ -559,8 +675,13 @@ def plot_transfer(summary: dict[str, Any], path: Path) -> None:
 
     groups: dict[tuple[str, frozenset[str]], list[dict[str, Any]]] = {}
     for p in summary["pairs"]:
-        key = (p["mode"], frozenset((p["source"], p["target"])))
-        groups.setdefault(key, []).append(p)
+        # Domain: one panel per object (its skills); else per unordered pair.
+        names = (
+            (p["target"].split("_")[0],)
+            if summary["setting"] == "domain"
+            else (p["source"], p["target"])
+        )
+        groups.setdefault((p["mode"], frozenset(names)), []).append(p)
     if not groups:
         return
     keys = sorted(groups, key=lambda k: (MODES.index(k[0]), sorted(k[1])))
@@ -576,7 +697,7 @@ def plot_transfer(summary: dict[str, Any], path: Path) -> None:
         w = 0.8 / (2 * len(ps))
         for j, p in enumerate(ps):
             light, dark = colors[j % 2]
-            name = f"{_short(p['source'])} -> {_short(p['target'])}"
+            name = _pair_label(summary, p)
             for k, (arm, col) in enumerate((("without", light), ("with", dark))):
                 cells = [p["limits"][lim][arm] for lim in limits]
                 ax.bar(
@@ -639,7 +760,7 @@ def _domain_unavailable() -> str:
         )
     if missing:
         return "the domain setting needs: " + "; ".join(missing)
-    return "the domain setting is not wired into this experiment yet"
+    return ""
 
 
 def run_transfer(
@@ -658,6 +779,7 @@ def run_transfer(
     hmm_restarts: int = 3,
     val_hmm_restarts: int | None = None,
     lr_scale: float = FINE_TUNE_LR_SCALE,
+    domain_features: str = DOMAIN_FEATURES,
     only_agreeing: bool = False,
     test: str = "welch",
     alpha: float = 0.05,
@@ -670,14 +792,17 @@ def run_transfer(
 
     ``setting``: ``"skill"``, ``"object"``, ``"domain"`` or several (a list or
     ``"skill,object"``; they share the ``scratch`` results). ``limits``: target data
-    limits (``"all,10,5,2"``). ``modes``: keep only tasks of these modes. The other
+    limits (``"all,10,5,2"``). ``modes``: keep only tasks of these modes.
+    ``domain_features``: the target domain of ``domain`` (a side-car kind of
+    ``lfd-drake dataset features``; sets without it are left out). The other
     arguments are as for :func:`~lfd_drake.experiments.monitoring.run_monitoring`.
 
     Returns ``{setting: summary}`` (also ``out/summary_{setting}.json``), each with
     ``run``: ``computed`` / ``skipped`` / ``failed`` records, ``seconds``, ``errors``.
     """
-    from joblib import Parallel, delayed
     from tqdm import tqdm
+
+    from lfd_drake.execution import Job, iter_jobs
 
     t_start = time.perf_counter()
     if jobs < 1:
@@ -688,8 +813,8 @@ def run_transfer(
     bad = [s for s in chosen if s not in SETTINGS]
     if bad or not chosen:
         raise ValueError(f"unknown setting(s) {bad or chosen}; expected {SETTINGS}")
-    if "domain" in chosen:
-        raise NotImplementedError(_domain_unavailable())
+    if "domain" in chosen and (why := _domain_unavailable()):
+        raise NotImplementedError(why)
     if test not in SIGNIFICANCE_TESTS:
         raise ValueError(
             f"unknown test {test!r}; expected {sorted(SIGNIFICANCE_TESTS)}"
@@ -716,22 +841,49 @@ def run_transfer(
             raise ValueError(f"unknown mode(s) {unknown}; expected {list(MODES)}")
         tasks = [t for t in tasks if t.mode in modes]
     by_name = {t.name: t for t in tasks}
-    pairs = {s: make_pairs(tasks, s) for s in chosen}
+    # Tasks by features: the PCAE domain, and the target domain of "domain".
+    data = {SOURCE_FEATURES: by_name}
+    pairs = {s: make_pairs(tasks, s) for s in chosen if s != "domain"}
+    if "domain" in chosen:
+        if domain_features == SOURCE_FEATURES:
+            raise ValueError(f"domain_features must differ from {SOURCE_FEATURES!r}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # sets without side-car
+            try:
+                target_tasks = load_tasks(
+                    data_dir,
+                    sets,
+                    only_agreeing=only_agreeing,
+                    features=domain_features,
+                )
+            except ValueError as e:
+                raise ValueError(
+                    f"{data_dir}: the domain setting found no sets with "
+                    f"{domain_features} features ({e}); compute them with "
+                    f"`lfd-drake dataset features {data_dir} --kinds "
+                    f"{domain_features}`"
+                ) from e
+        data[domain_features] = {t.name: t for t in target_tasks if t.name in by_name}
+        pairs["domain"] = [(n, n) for n in by_name if n in data[domain_features]]
+    pairs = {s: pairs[s] for s in chosen}
     if not any(pairs.values()):
         raise ValueError(
             f"{data_dir}: no {'/'.join(chosen)} transfer pairs among the sets "
             f"{sorted(by_name)}"
         )
 
-    # Requested records: (target, method, seed, limit).
-    wanted: dict[tuple[str, str, int, int], tuple[str, str, str]] = {}
+    # Requested records: (target, method, seed, limit) -> (arm, target, source,
+    # target features).
+    wanted: dict[tuple[str, str, int, int], tuple[str, str, str, str]] = {}
     for s in chosen:
+        feats = domain_features if s == "domain" else SOURCE_FEATURES
         for src, tgt in pairs[s]:
             for seed in seed_list:
                 for lim in limit_list:
                     k = _limit_key(lim)
-                    wanted[(tgt, f"{s}:{src}", seed, k)] = (s, tgt, src)
-                    wanted[(tgt, "scratch", seed, k)] = ("scratch", tgt, "")
+                    wanted[(tgt, f"{s}:{src}", seed, k)] = (s, tgt, src, feats)
+                    scratch = ("scratch", tgt, "", feats)
+                    wanted[(tgt, _scratch_method(feats), seed, k)] = scratch
 
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -757,8 +909,8 @@ def run_transfer(
             key = _rec_key(r)
             if key not in wanted:
                 continue
-            src = wanted[key][2]
-            fp = by_name[r["task"]].fingerprint
+            _, tgt, src, feats = wanted[key]
+            fp = data[feats][tgt].fingerprint
             sfp = by_name[src].fingerprint if src else None
             if (
                 r.get("settings") != settings_dict
@@ -772,13 +924,13 @@ def run_transfer(
                     "(--force) to recompute or use another output directory"
                 )
             done.add(key)
-        # Group the missing records into jobs (arm, target, source, seed).
-        todo_limits: dict[tuple[str, str, str, int], list[int | None]] = {}
-        for key, (arm, tgt, src) in wanted.items():
+        # Group the missing records into jobs (arm, target, source, features, seed).
+        todo_limits: dict[tuple[str, str, str, str, int], list[int | None]] = {}
+        for key, (arm, tgt, src, feats) in wanted.items():
             if key in done:
                 continue
             lim = None if key[3] == 0 else key[3]
-            todo_limits.setdefault((arm, tgt, src, key[2]), []).append(lim)
+            todo_limits.setdefault((arm, tgt, src, feats, key[2]), []).append(lim)
         todo = [
             TransferJob(
                 arm,
@@ -786,24 +938,38 @@ def run_transfer(
                 seed,
                 src,
                 tuple(sorted(lims, key=lambda x: -(x or 10**9))),
+                feats,
             )
-            for (arm, tgt, src, seed), lims in todo_limits.items()
+            for (arm, tgt, src, feats, seed), lims in todo_limits.items()
         ]
         # Seed-major order: a stopped run leaves complete seeds behind.
         todo.sort(key=lambda j: (j.seed, j.target, j.arm != "scratch", j.source))
+        jobs_list = [
+            Job(
+                key=f"{j.method}|{j.target}|{j.seed}",
+                fn=run_transfer_job,
+                kwargs={
+                    "job": j,
+                    "target": data[j.features][j.target],
+                    "source": by_name.get(j.source),
+                    "settings": settings,
+                },
+                seed=j.seed,
+            )
+            for j in todo
+        ]
         n_todo = sum(len(j.limits) for j in todo)
         if todo:
             bar = tqdm(
                 total=n_todo, desc="transfer", disable=not progress, file=sys.stderr
             )
-            runner = Parallel(n_jobs=jobs, return_as="generator_unordered")
             try:
-                for got in runner(
-                    delayed(run_transfer_job)(
-                        j, by_name[j.target], by_name.get(j.source), settings
-                    )
-                    for j in todo
+                for res in iter_jobs(
+                    jobs_list,
+                    backend="local" if jobs > 1 else "serial",
+                    workers=jobs,
                 ):
+                    got = res.value if res.ok else [_crashed(res)]
                     for rec in got:
                         if rec.get("error"):
                             failed.append(rec)
@@ -834,7 +1000,11 @@ def run_transfer(
                 seed_list,
                 test,
                 alpha,
+                scratch_method=_scratch_method(
+                    domain_features if s == "domain" else SOURCE_FEATURES
+                ),
             )
+            summary["features"] = domain_features if s == "domain" else None
             summary["settings"] = settings_dict
             summary["data_dir"] = str(data_dir)
             files = {"results": RESULTS_FILE, "table": f"table_{s}.txt"}
@@ -888,6 +1058,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             hmm_restarts=args.hmm_restarts,
             val_hmm_restarts=args.val_hmm_restarts,
             lr_scale=args.lr_scale,
+            domain_features=args.domain_features,
             only_agreeing=args.only_agreeing,
             test=args.test,
             alpha=args.alpha,
@@ -978,6 +1149,12 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         type=float,
         default=FINE_TUNE_LR_SCALE,
         help="fine-tuning learning rate factor of skill transfer (default 0.2)",
+    )
+    p.add_argument(
+        "--domain-features",
+        default=DOMAIN_FEATURES,
+        help="target domain of --setting domain: a kind of `lfd-drake dataset "
+        "features` (default %(default)s)",
     )
     p.add_argument(
         "--test",
