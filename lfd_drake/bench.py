@@ -182,8 +182,41 @@ def bench_perception(
 
 
 def bench_main(args) -> int:
-    cores = _pin_cores(args.cores)
-    if args.what == "station":
+    # Rollouts spread over worker processes: no pinning unless asked.
+    default_cores = 0 if args.what == "rollouts" else 1
+    cores = _pin_cores(default_cores if args.cores is None else args.cores)
+    if args.what == "rollouts":
+        spec_options = {
+            "data": args.data,
+            "method": args.method,
+            "duration": args.duration,
+            "settle": args.settle,
+        }
+        if args.demos is not None:
+            spec_options["demos"] = args.demos
+        if args.epochs is not None:
+            spec_options["epochs"] = args.epochs
+        workers = [int(w) for w in str(args.workers).split(",") if w.strip()]
+        if not workers or min(workers) < 1:
+            raise ValueError(
+                f"--workers: positive counts like 1,2, got {args.workers!r}"
+            )
+        results = bench_rollouts(
+            workers,
+            backend=args.backend,
+            address=args.address,
+            rollouts=args.rollouts,
+            seed=args.seed,
+            **spec_options,
+        )
+    elif args.what == "train":
+        results = bench_train(
+            data=args.data,
+            demos=20 if args.demos is None else args.demos,
+            epochs=400 if args.epochs is None else args.epochs,
+            seed=args.seed,
+        )
+    elif args.what == "station":
         results = bench_station(args.scenario, seconds=args.seconds, seed=args.seed)
     elif args.what == "perception":
         files = [str(DIAGRAMS_DIR / f"{n}.scenario.yaml") for n in ("box1", "box2")]
@@ -199,3 +232,281 @@ def bench_main(args) -> int:
         for k, v in results.items():
             print(f"{k:34s} {v}")
     return 0
+
+
+# --------------------------------------------------------------------------- rollouts
+
+#: The dataset set whose first positives the RL / training benchmarks use.
+BENCH_DATA = "box1_open_continuous"
+
+
+def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, str]:
+    """``n`` positives ``(features, actions)`` and their :class:`ActionDemo` s:
+    the first ``n`` positives of ``data/BENCH_DATA.h5`` when that file exists,
+    else ``n`` demonstrations recorded now (the ``quick`` teacher, perception in
+    the loop). Returns them and a description of where they came from."""
+    from pathlib import Path
+
+    from lfd_drake import REPO_DIR, rl
+
+    root = Path(data) if data is not None else REPO_DIR / "data" / "standard"
+    path = root / f"{BENCH_DATA}.h5"
+    if path.exists():
+        from lfd_drake.dataset import load_dataset
+
+        found = load_dataset(
+            root, "box1", "open", "continuous", "positive", clouds=False
+        )
+        demos = [d for d in found if d.n_valid >= 2][:n]
+        if len(demos) < n:
+            raise ValueError(f"{path}: {len(demos)} positives, the benchmark needs {n}")
+        pairs = [
+            (d.features_valid(), np.asarray(d.actions_valid(), dtype=np.float64))
+            for d in demos
+        ]
+        where = f"{path}: first {n} positives"
+        return pairs, rl.ActionDemosFromDataset(demos), where
+    from lfd_drake.teachers import TEACHER_STYLES
+
+    scenario = LoadScenario(
+        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        data="cameras: {camera: {rgb: false}}",
+    )
+    recorded = rl.RecordActionDemos(
+        scenario,
+        "box1",
+        "open",
+        "continuous",
+        n,
+        seed=seed,
+        style=TEACHER_STYLES["quick"],
+        progress=False,
+    )
+    pairs = [(d.features, d.actions) for d in recorded]
+    return pairs, recorded, f"{path} absent: {n} demos recorded (quick teacher)"
+
+
+def MakeBenchRolloutSpec(
+    *,
+    data: str | None = None,
+    method: str = "ours",
+    demos: int = 3,
+    epochs: int = 20,
+    duration: float | None = None,
+    settle: float = 1.5,
+    seed: int = 0,
+) -> tuple[object, dict]:
+    """The :class:`~lfd_drake.rl.RolloutSpec` the rollout benchmark runs: box1
+    open, continuous, the goal model ``method`` trained for ``epochs`` on
+    ``demos`` positives (:func:`_bench_positives`), a DMP (20 bases) fitted to
+    their actions, lasting ``duration`` seconds (default: the demos' mean).
+    The goal model's quality does not matter for speed; its architecture does."""
+    import dataclasses as dc
+
+    from lfd_drake import rl
+
+    pairs, action_demos, where = _bench_positives(data, demos, seed)
+    rep, hmm, values, _ = rl.TrainGoalModel(
+        method,
+        "continuous",
+        pairs,
+        seed=seed,
+        epochs=epochs,
+        eval_every=max(1, epochs // 2),
+        hmm_restarts=1,
+    )
+    model = rl.FitActionModel(action_demos, "continuous", "open")
+    if duration is not None:
+        model = dc.replace(model, duration=float(duration))
+    spec = rl.RolloutSpec.FromFile(
+        DIAGRAMS_DIR / "box1.scenario.yaml",
+        "cameras: {camera: {rgb: false}}",
+        "box1",
+        "open",
+        model,
+        rep,
+        hmm,
+        values,
+        settle=float(settle),
+        record_period=None,
+    )
+    return spec, {"data": where, "method": method, "duration": model.duration}
+
+
+def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
+    """One rollout in a worker (diagram built once per worker) and what it cost."""
+    import resource
+
+    from lfd_drake import rl
+
+    cpu = time.process_time()
+    res = rl._RolloutJob(spec, theta, rng_seed, keep_trajectory=False)
+    return {
+        "sim_seconds": float(res.sim_seconds),
+        "wall_seconds": float(res.wall_seconds),
+        "cpu_seconds": time.process_time() - cpu,
+        "return": float(res.ret),
+        "pid": os.getpid(),
+        # Linux: kilobytes.
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
+def bench_rollouts(
+    workers: list[int],
+    *,
+    backend: str = "local",
+    address: str | None = None,
+    rollouts: int = 8,
+    spec=None,
+    seed: int = 0,
+    **spec_options,
+) -> dict:
+    """Rollouts per minute of one policy-search episode's worth of rollouts.
+
+    Per worker count ``w``: a warm-up batch of ``w`` rollouts (each worker
+    builds its diagram, :func:`~lfd_drake.execution.worker_cache`), then
+    ``rollouts`` rollouts (different object poses, the mean parameters)
+    timed from dispatch to the last result: ``rollouts_per_minute[w]``;
+    ``speedup[w]`` relative to the first worker count; ``peak_rss_mb[w]`` the
+    peak resident memory of each worker process. ``realtime_factor_full``:
+    simulated / wall seconds of the rollouts themselves (physics, camera,
+    perception, PCAE, encoder, HMM monitor and reward in the loop) with one
+    worker (``cpu_realtime_factor_full`` the same over CPU seconds). The
+    machine's load average is reported with the numbers: a busy machine slows
+    every figure.
+    """
+    from lfd_drake.execution import Job, backend_session, run_jobs
+
+    info: dict = {}
+    if spec is None:
+        t = time.perf_counter()
+        spec, info = MakeBenchRolloutSpec(seed=seed, **spec_options)
+        info["setup_seconds"] = round(time.perf_counter() - t, 2)
+    theta = spec.action_model.initial_params()
+
+    def jobs(tag: str, n: int) -> list:
+        return [
+            Job(
+                key=f"{tag}_{k}",
+                fn=_bench_rollout_job,
+                kwargs={"spec": spec, "theta": theta, "rng_seed": [seed, 7, k]},
+            )
+            for k in range(n)
+        ]
+
+    def values(results) -> list[dict]:
+        bad = [r for r in results if not r.ok]
+        if bad:
+            raise RuntimeError(f"bench rollout {bad[0].key} failed: {bad[0].error}")
+        return [r.value for r in results]
+
+    out: dict = {
+        "backend": backend,
+        "workers": list(workers),
+        "rollouts": int(rollouts),
+        "rollouts_per_minute": {},
+        "speedup": {},
+        "peak_rss_mb": {},
+        "warmup_seconds": {},
+        "seconds": {},
+        "load_average_before": [round(x, 2) for x in os.getloadavg()],
+        "cpu_count": os.cpu_count(),
+        **info,
+    }
+    one_worker: list[dict] = []
+    for w in workers:
+        with backend_session(backend, w, address):
+            t = time.perf_counter()
+            warm = values(
+                run_jobs(
+                    jobs(f"warm{w}", w), backend=backend, workers=w, address=address
+                )
+            )
+            out["warmup_seconds"][str(w)] = round(time.perf_counter() - t, 2)
+            t = time.perf_counter()
+            done = values(
+                run_jobs(
+                    jobs(f"run{w}", rollouts),
+                    backend=backend,
+                    workers=w,
+                    address=address,
+                )
+            )
+            wall = time.perf_counter() - t
+        rss: dict[int, float] = {}
+        for v in warm + done:
+            rss[v["pid"]] = max(rss.get(v["pid"], 0.0), v["peak_rss_mb"])
+        out["seconds"][str(w)] = round(wall, 2)
+        out["rollouts_per_minute"][str(w)] = round(60.0 * rollouts / wall, 3)
+        out["peak_rss_mb"][str(w)] = [round(x, 1) for x in rss.values()]
+        if w == 1:
+            one_worker = done
+    base = out["rollouts_per_minute"][str(workers[0])]
+    out["speedup"] = {
+        k: round(v / base, 3) for k, v in out["rollouts_per_minute"].items()
+    }
+    runs = one_worker
+    if not runs:
+        # No 1-worker run asked for: the realtime factor is measured in-process.
+        runs = values(run_jobs(jobs("rtf", max(1, rollouts // 2)), backend="serial"))
+        runs = runs[1:] or runs
+    sim = sum(v["sim_seconds"] for v in runs)
+    out["rollout_sim_seconds"] = round(sim / len(runs), 3)
+    out["realtime_factor_full"] = round(sim / sum(v["wall_seconds"] for v in runs), 3)
+    out["cpu_realtime_factor_full"] = round(
+        sim / sum(v["cpu_seconds"] for v in runs), 3
+    )
+    out["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
+    return out
+
+
+# --------------------------------------------------------------------------- train
+
+
+def bench_train(
+    *,
+    data: str | None = None,
+    demos: int = 20,
+    epochs: int = 400,
+    hmm_restarts: int = 3,
+    seed: int = 0,
+) -> dict:
+    """Training time of the thesis model: ``epochs`` epochs on ``demos``
+    positives (:func:`_bench_positives`: the first 20 of the standard
+    dataset's ``box1_open_continuous`` when present), single-threaded, no
+    validation selection; then the goal HMM's fit (``hmm_restarts`` restarts)
+    on the latents."""
+    from lfd_drake.execution import single_thread
+    from lfd_drake.experiments.monitoring import (
+        MonitoringSettings,
+        _goal_hmm,
+        _make_rep,
+    )
+
+    t = time.perf_counter()
+    pairs, _, where = _bench_positives(data, demos, seed)
+    prepare = time.perf_counter() - t
+    settings = MonitoringSettings(epochs=epochs, eval_every=epochs)
+    with single_thread():
+        rep = _make_rep("ours", "continuous", seed, settings)
+        t = time.perf_counter()
+        rep.fit(pairs)
+        train = time.perf_counter() - t
+        latents = rep.transform_demos(pairs)
+        t = time.perf_counter()
+        hmm = _goal_hmm(seed + 1, hmm_restarts).fit(latents)
+        hmm_seconds = time.perf_counter() - t
+    return {
+        "data": where,
+        "demos": len(pairs),
+        "frames": int(sum(len(x) for x, _ in pairs)),
+        "epochs": int(epochs),
+        "train_seconds": round(train, 3),
+        "seconds_per_epoch": round(train / max(1, epochs), 5),
+        "hmm_fit_seconds": round(hmm_seconds, 3),
+        "hmm_restarts": int(hmm_restarts),
+        "hmm_states": int(hmm.n_states_),
+        "prepare_seconds": round(prepare, 2),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }

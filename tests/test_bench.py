@@ -1,0 +1,117 @@
+"""Benchmarks (lfd_drake.bench): small smoke runs of ``bench rollouts`` and
+``bench train`` on a 2-demo dataset recorded here. Keys and sanity only: speed
+figures are what the benchmarks print, never asserted."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    """Two continuous box1-open positives, recorded with perception in the loop."""
+    out = tmp_path_factory.mktemp("bench_data")
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lfd_drake.cli",
+            "record",
+            "--object",
+            "box1",
+            "--skill",
+            "open",
+            "--mode",
+            "continuous",
+            "--positives",
+            "2",
+            "--near-misses",
+            "0",
+            "--teachers",
+            "1",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert (out / "box1_open_continuous.h5").exists()
+    return out
+
+
+def _positive_finite(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def test_bench_rollouts_json(tiny_data):
+    from lfd_drake.bench import bench_rollouts
+
+    res = bench_rollouts(
+        [1, 2],
+        backend="local",
+        rollouts=2,
+        data=str(tiny_data),
+        method="pca",
+        demos=2,
+        duration=0.8,
+        settle=0.2,
+    )
+    json.dumps(res)  # JSON-able
+    assert str(tiny_data) in res["data"] and "first 2 positives" in res["data"]
+    assert set(res["rollouts_per_minute"]) == set(res["speedup"]) == {"1", "2"}
+    assert res["speedup"]["1"] == 1.0
+    for w in ("1", "2"):
+        assert _positive_finite(res["rollouts_per_minute"][w])
+        assert _positive_finite(res["speedup"][w])
+        # One peak RSS per worker process that ran (a worker may have taken none).
+        assert 1 <= len(res["peak_rss_mb"][w]) <= int(w)
+        assert all(100 < m < 20_000 for m in res["peak_rss_mb"][w])
+    assert _positive_finite(res["realtime_factor_full"])
+    assert _positive_finite(res["cpu_realtime_factor_full"])
+    # The rollout simulated the DMP's 0.8 s plus 0.2 s settling (at 4 ms steps).
+    assert res["rollout_sim_seconds"] == pytest.approx(1.0, abs=0.01)
+
+
+def test_bench_train_cli_json(tiny_data):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lfd_drake.cli",
+            "bench",
+            "train",
+            "--data",
+            str(tiny_data),
+            "--demos",
+            "2",
+            "--epochs",
+            "3",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["demos"] == 2 and res["epochs"] == 3
+    assert res["frames"] > 2 * 20  # two demos of several seconds at 10 Hz
+    for key in ("train_seconds", "seconds_per_epoch", "hmm_fit_seconds"):
+        assert _positive_finite(res[key]), key
+    assert res["hmm_states"] >= 2
+
+
+def test_bench_cli_rejects_bad_worker_counts():
+    r = subprocess.run(
+        [sys.executable, "-m", "lfd_drake.cli", "bench", "rollouts", "--workers", "0"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "--workers" in r.stderr
