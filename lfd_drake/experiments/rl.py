@@ -259,9 +259,13 @@ def run_one(
     *,
     meshcat: Any = None,
     progress: bool = True,
+    rollout_workers: int = 1,
 ) -> dict[str, Any]:
     """Goal model, action model and policy search of one (method, seed); the RL
-    state and replays go to ``out`` (resumed when there). Returns a record."""
+    state and replays go to ``out`` (resumed when there). Returns a record.
+    ``rollout_workers`` > 1 runs each episode's rollouts in that many local
+    processes (the same results, :func:`lfd_drake.rl.RunPolicySearch`; inside a
+    worker of the runs' own pool they run serially)."""
     import torch
 
     from lfd_drake.rl import (
@@ -300,7 +304,12 @@ def run_one(
     )
     build_seconds = time.perf_counter() - t1
     report = RunPolicySearch(
-        rollouts, settings.rl_config(seed), Path(out), progress=progress
+        rollouts,
+        settings.rl_config(seed),
+        Path(out),
+        progress=progress,
+        backend="local" if rollout_workers > 1 else "serial",
+        workers=max(1, int(rollout_workers)),
     )
     return {
         "method": method,
@@ -335,10 +344,18 @@ def _run_job(
     positives: Any,
     imperfect: Any,
     out: str,
+    rollout_workers: int = 1,
 ) -> dict[str, Any]:
     try:
         return run_one(
-            method, seed, settings, positives, imperfect, out, progress=False
+            method,
+            seed,
+            settings,
+            positives,
+            imperfect,
+            out,
+            progress=False,
+            rollout_workers=rollout_workers,
         )
     except Exception as exc:  # noqa: BLE001 - reported as a failed run
         tb = traceback.format_exc().strip().splitlines()
@@ -572,8 +589,11 @@ def run_rl_experiment(
     plots: bool = True,
     backend: str | None = None,
     address: str | None = None,
+    rollout_workers: int = 1,
 ) -> dict[str, Any]:
     """All (method, run) pairs; resumable (module docstring). Returns the summary.
+    ``rollout_workers``: each run's rollouts in that many local processes
+    (:func:`run_one`).
 
     The runs (and the recording of missing positives) go through
     :func:`lfd_drake.execution.run_jobs`: ``jobs`` workers on ``backend`` (default
@@ -613,6 +633,7 @@ def run_rl_experiment(
                 positives=positives,
                 imperfect=imperfect,
                 out=str(out / "runs" / f"{m}_s{s}"),
+                rollout_workers=int(rollout_workers),
             ),
             seed=s,
         )
@@ -705,6 +726,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exploration-scale", type=float, default=None)
     p.add_argument("--save-rollouts", action="store_true", help="replay every rollout")
     p.add_argument("--no-html", action="store_true", help="no HTML replays")
+    p.add_argument(
+        "--rollout-workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="each episode's rollouts in N local processes (the same results)",
+    )
 
 
 def rl_main(args: argparse.Namespace) -> int:
@@ -722,6 +750,7 @@ def rl_main(args: argparse.Namespace) -> int:
         address=args.address,
         progress=not (args.quiet or args.json),
         plots=not args.no_plots,
+        rollout_workers=args.rollout_workers,
     )
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -888,7 +917,14 @@ def skill_scenario_main(argv: list[str] | None, skill: str, doc: str) -> int:
         print(f"live view: {meshcat.web_url()}")
     positives, imperfect, data_info = prepare_demos(out, settings, args.data)
     rec = run_one(
-        args.method, args.seed, settings, positives, imperfect, rl_dir, meshcat=meshcat
+        args.method,
+        args.seed,
+        settings,
+        positives,
+        imperfect,
+        rl_dir,
+        meshcat=meshcat,
+        rollout_workers=args.rollout_workers,
     )
     per_method = summarize([rec], [args.method])
     title = f"{settings.task} ({args.method}): greedy success"
