@@ -9,6 +9,7 @@ from hmmlearn.hmm import GaussianHMM
 from lfd_drake.learning.reward import (
     MrpValues,
     OnlineBeliefFilter,
+    emission_log_likelihood,
     episode_return,
     exact_mrp_values,
     forward_beliefs,
@@ -219,3 +220,28 @@ def test_jerk_term() -> None:
     np.testing.assert_allclose(R, 2.5 + 2.0)
     with pytest.raises(ValueError):
         total_reward(P, V, jerk_weight=1.0)
+
+
+def test_filter_survives_a_fall_back_to_the_start() -> None:
+    """A left-to-right model that has reached its last phase and then sees the first
+    phase again (the lid fell back) must not underflow to an impossible frame: the
+    update works in log space and agrees with hmmlearn's log-space forward pass."""
+    A, pi = left_to_right(4, stay=0.9)
+    hmm = GaussianHMM(n_components=4, covariance_type="diag", init_params="")
+    hmm.startprob_, hmm.transmat_ = pi, A
+    hmm.means_ = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    hmm.covars_ = np.full((4, 2), 1e-3)
+    centres = hmm.means_
+    X = np.concatenate([np.repeat(centres, 5, axis=0), np.repeat(centres[:1], 5, 0)])
+    # The old update (prior * exp(log_b - max log_b)) is all zeros at the fall-back.
+    log_b = emission_log_likelihood(hmm, X[20:21])[0]
+    assert np.all(np.eye(4)[3] * np.exp(log_b - log_b.max()) == 0.0)
+    P, ll = forward_beliefs(hmm, X, return_log_likelihood=True)
+    assert np.all(np.isfinite(P)) and np.isfinite(ll)
+    np.testing.assert_allclose(ll, hmm.score(X), rtol=1e-9)
+    # Stuck in the last phase: it cannot go back under the transition model.
+    assert P[-1].argmax() == 3
+    filt = OnlineBeliefFilter(hmm)
+    for x in X:
+        b = filt.step(x)
+    np.testing.assert_allclose(b, P[-1], atol=1e-12)

@@ -260,12 +260,30 @@ def _observed_mask(X: np.ndarray, observed: np.ndarray | None) -> np.ndarray:
     return mask
 
 
+def _update(
+    prior: np.ndarray, log_b: np.ndarray, what: str
+) -> tuple[np.ndarray, float]:
+    """Bayes update of a belief in log space: ``normalise(prior * exp(log_b))`` and
+    ``log sum(prior * exp(log_b))``. Working with ``log prior + log_b`` (not
+    ``prior * exp(log_b - max log_b)``) keeps an observation that is far more likely
+    under a state the prior rules out (a left-to-right HMM told the lid fell back)
+    from underflowing to an all-zero belief."""
+    with np.errstate(divide="ignore"):
+        log_post = np.log(prior) + log_b
+    m = log_post.max()
+    if not np.isfinite(m):
+        raise FloatingPointError(f"{what} impossible under every state")
+    unnorm = np.exp(log_post - m)
+    c = unnorm.sum()
+    return unnorm / c, float(np.log(c) + m)
+
+
 class OnlineBeliefFilter:
     """Frame-by-frame forward filter ``p(s_t | x_1..x_t)`` for an hmmlearn HMM.
 
     Scaled forward algorithm: ``alpha_t = normalise((alpha_{t-1} A) * b(x_t))`` with
-    ``alpha_0 = normalise(pi * b(x_0))``; the emission term is applied in log space with
-    the per-frame maximum subtracted, so no under/overflow.  ``x=None`` (or an all-NaN
+    ``alpha_0 = normalise(pi * b(x_0))``; the update is done in log space
+    (:func:`_update`), so no under/overflow.  ``x=None`` (or an all-NaN
     row) skips the emission update: the belief is the transition-only prediction.
 
     Attributes:
@@ -294,13 +312,8 @@ class OnlineBeliefFilter:
             belief = prior / prior.sum()
         else:
             log_b = emission_log_likelihood(self.hmm, np.asarray(x, dtype=float)[None])
-            m = log_b.max()
-            unnorm = prior * np.exp(log_b[0] - m)
-            c = unnorm.sum()
-            if c <= 0.0:
-                raise FloatingPointError("observation impossible under every state")
-            self.log_likelihood_ += np.log(c) + m
-            belief = unnorm / c
+            belief, log_c = _update(prior, log_b[0], "observation")
+            self.log_likelihood_ += log_c
         self.belief_ = belief
         self.n_steps_ += 1
         return belief.copy()
@@ -334,13 +347,8 @@ def forward_beliefs(
         if t > 0:
             prior = beliefs[t - 1] @ A
         if mask[t]:
-            m = log_b[t].max()
-            unnorm = prior * np.exp(log_b[t] - m)
-            c = unnorm.sum()
-            if c <= 0.0:
-                raise FloatingPointError(f"frame {t} impossible under every state")
-            log_lik += np.log(c) + m
-            beliefs[t] = unnorm / c
+            beliefs[t], log_c = _update(prior, log_b[t], f"frame {t}")
+            log_lik += log_c
         else:
             beliefs[t] = prior / prior.sum()
     if return_log_likelihood:
