@@ -97,6 +97,7 @@ from typing import Any
 
 import numpy as np
 
+from lfd_drake.execution import add_backend_arguments, backend_options
 from lfd_drake.experiments.monitoring import (
     MODES,
     MonitoringSettings,
@@ -787,6 +788,8 @@ def run_transfer(
     force: bool = False,
     plots: bool = True,
     progress: bool = False,
+    backend: str | None = None,
+    address: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run the transfer experiment(s) (see the module docstring) and write ``out``.
 
@@ -794,7 +797,10 @@ def run_transfer(
     ``"skill,object"``; they share the ``scratch`` results). ``limits``: target data
     limits (``"all,10,5,2"``). ``modes``: keep only tasks of these modes.
     ``domain_features``: the target domain of ``domain`` (a side-car kind of
-    ``lfd-drake dataset features``; sets without it are left out). The other
+    ``lfd-drake dataset features``; sets without it are left out).
+    ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
+    ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
+    :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them. The other
     arguments are as for :func:`~lfd_drake.experiments.monitoring.run_monitoring`.
 
     Returns ``{setting: summary}`` (also ``out/summary_{setting}.json``), each with
@@ -802,11 +808,10 @@ def run_transfer(
     """
     from tqdm import tqdm
 
-    from lfd_drake.execution import Job, iter_jobs
+    from lfd_drake.execution import Job, choose_backend, iter_jobs
 
     t_start = time.perf_counter()
-    if jobs < 1:
-        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    backend = choose_backend(backend, int(jobs), address)
     if isinstance(setting, str):
         setting = [s.strip() for s in setting.split(",") if s.strip()]
     chosen = list(dict.fromkeys(setting))
@@ -966,8 +971,9 @@ def run_transfer(
             try:
                 for res in iter_jobs(
                     jobs_list,
-                    backend="local" if jobs > 1 else "serial",
+                    backend=backend,
                     workers=jobs,
+                    address=address,
                 ):
                     got = res.value if res.ok else [_crashed(res)]
                     for rec in got:
@@ -1038,6 +1044,15 @@ def run_transfer(
 # --------------------------------------------------------------------------- CLI
 
 
+def _backend_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    opts = backend_options(args)
+    return {
+        "jobs": opts["workers"],
+        "backend": opts["backend"],
+        "address": opts["address"],
+    }
+
+
 def transfer_main(args: argparse.Namespace) -> int:
     """``lfd-drake experiment transfer ...``: run, then print the tables (or the
     summaries as JSON with ``--json``). Returns 1 if some job failed, 2 if OUT is in
@@ -1049,7 +1064,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             limits=args.limits,
             seeds=args.seeds,
             out=args.out,
-            jobs=args.jobs,
+            **_backend_kwargs(args),
             sets=args.sets,
             modes=args.mode,
             epochs=args.epochs,
@@ -1124,7 +1139,7 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--mode", default=None, help="keyframe and/or continuous (default: both)"
     )
-    p.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    add_backend_arguments(p)
     p.add_argument(
         "--epochs", type=int, default=None, help="epochs of ours (default 400)"
     )
