@@ -16,7 +16,10 @@ A near-miss is a named transformation of the same teacher's nominal plan
 (:data:`NEAR_MISS_KINDS`): for ``open`` the lid is lifted and dropped back, held
 ajar and let go, the finger slips off the lip, or the box is pushed instead of the
 lid; for ``close`` the lid is pushed but not past vertical, the finger slides off
-the lid's edge, the teacher stops short, or the box is shoved.
+the lid's edge, the teacher stops short, or the box is shoved. A drawer has its own
+kinds (:data:`DRAWER_NEAR_MISS_KINDS`, picked by :func:`NearMissKinds`): pulled only
+part way, the finger slipping up off the handle, or pulled past the stop dragging
+the cabinet; pushed part way, slipping over the handle, or shoving the cabinet back.
 
 :func:`RecordDemonstration` runs a plan through an
 :class:`~lfd_drake.episode.EpisodeRunner` and labels the outcome from physics
