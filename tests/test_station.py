@@ -135,7 +135,7 @@ def test_every_scenario_builds_and_simulates_one_second(path):
     assert context.get_time() == pytest.approx(1.0)
     for obj in scenario.objects:
         assert np.isfinite(
-            station.GetOutputPort(f"{obj.name}.lid_angle").Eval(context)[0]
+            station.GetOutputPort(f"{obj.name}.{obj.opening_signal}").Eval(context)[0]
         )
 
 
