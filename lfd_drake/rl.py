@@ -122,6 +122,8 @@ IMPERFECT_SWEEP_TO: dict[str, tuple[float, float]] = {
 #: Version of ``rl_state.json``.
 STATE_VERSION = 1
 STATE_FILE = "rl_state.json"
+#: Consecutive certain frames before an early stop (``RlConfig.early_stop``).
+EARLY_STOP_FRAMES = 3
 
 
 def start_opening(object_name: str, skill: str) -> float:
@@ -426,6 +428,8 @@ class RolloutResult:
     trajectory: TrajectoryLog | None = None
     #: The lid angle over time (ground truth, for plots): ``(times, angles)``.
     lid_trace: tuple[np.ndarray, np.ndarray] | None = None
+    #: With ``early_stop``: when the run stopped (None: it ran to its end).
+    stopped_at: float | None = None
 
     def record(self) -> dict:
         """JSON-able summary (no arrays)."""
@@ -447,6 +451,8 @@ class RolloutResult:
             "perceived": bool(self.perceived),
             "sim_seconds": float(self.sim_seconds),
             "wall_seconds": float(self.wall_seconds),
+            # Only with early stopping (the default records stay as they were).
+            **({"stopped_at": self.stopped_at} if self.stopped_at is not None else {}),
         }
 
 
@@ -501,18 +507,24 @@ class RolloutSpec:
         )
 
     def key(self) -> str:
-        """A digest of the pickled spec: equal specs share a built diagram."""
+        """A digest of the pickled fields: equal specs share a built diagram.
+
+        Computed once and pickled with the spec, so every worker's copy has the
+        key of the original (re-pickling an unpickled copy need not give the
+        same bytes)."""
         cached = self.__dict__.get("_key")
         if cached is None:
             import hashlib
             import pickle
 
-            cached = hashlib.sha1(pickle.dumps(self, protocol=4)).hexdigest()
+            fields = {f.name: getattr(self, f.name) for f in dc.fields(self)}
+            cached = hashlib.sha1(pickle.dumps(fields, protocol=4)).hexdigest()
             self.__dict__["_key"] = cached
         return cached
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_key"}
+        self.key()
+        return dict(self.__dict__)
 
     def Build(self, *, meshcat: Any = None) -> RolloutDiagram:
         """The :class:`RolloutDiagram` of this spec."""
@@ -539,6 +551,7 @@ def _RolloutJob(
     record_frames: bool = False,
     metadata: dict | None = None,
     keep_trajectory: bool = True,
+    early_stop: float | None = None,
 ) -> RolloutResult:
     """One rollout in a worker: the spec's diagram (built once per process) run
     with ``default_rng(rng_seed)``; plain arrays come back."""
@@ -550,6 +563,7 @@ def _RolloutJob(
         np.random.default_rng(list(rng_seed)),
         record_frames=record_frames,
         metadata=metadata,
+        early_stop=early_stop,
     )
     if not keep_trajectory:
         res.trajectory = None
@@ -756,6 +770,15 @@ class RolloutDiagram:
         ok = self.encoder.GetOutputPort("latent_valid").Eval(ctx)[0] > 0.5
         return z, bool(ok)
 
+    def _Certain(self, context: Context, threshold: float) -> bool:
+        """The monitor says success and the belief on terminal states >= threshold."""
+        mc = self.monitor.GetMyContextFromRoot(context)
+        if not self.monitor.OnlineSuccess(mc):
+            return False
+        belief = self.reward.GetBelief(self.reward.GetMyContextFromRoot(context))
+        terminal = sorted(self.goal_hmm.terminal_states_)
+        return float(belief[terminal].sum()) >= threshold
+
     def _GroundTruth(self, context: Context) -> tuple[float, np.ndarray]:
         sc = self.station.GetMyContextFromRoot(context)
         angle = float(
@@ -772,8 +795,19 @@ class RolloutDiagram:
         *,
         record_frames: bool = False,
         metadata: dict | None = None,
+        early_stop: float | None = None,
     ) -> RolloutResult:
-        """One execution of parameters ``theta`` with the object drawn by ``rng``."""
+        """One execution of parameters ``theta`` with the object drawn by ``rng``.
+
+        ``early_stop`` (continuous mode; off by default, it changes the numbers):
+        once the action path has ended, the run stops at the first camera frame
+        where, for :data:`EARLY_STOP_FRAMES` frames in a row, the monitor's
+        online verdict is success and the reward's filtered belief on the
+        goal's terminal states is at least ``early_stop``. The return is then the
+        return so far plus the frames left to the full run's end at the last
+        frame's reward (the terminal states absorb); ground truth and verdict are
+        those at the stop (the lid could still move in the skipped settling).
+        """
         from lfd_drake.recorder import KEYFRAME_SAMPLE_DELAY
         from lfd_drake.station import (
             RandomizeObjects,
@@ -823,12 +857,27 @@ class RolloutDiagram:
             times = times[times <= t_end]
         self.simulator.Initialize()
         latents, valid = [], []
-        for t in times:
+        checks = np.zeros(0)
+        if early_stop is not None and self.mode == "continuous":
+            n = int(np.floor((t_end - self.offset) / self.period + 1e-9)) + 1
+            ticks = self.offset + SAMPLE_DELAY + self.period * np.arange(n)
+            checks = ticks[(ticks >= float(rollout.times[-1])) & (ticks <= t_end)]
+        stop = None
+        certain = 0
+        # Without checks: exactly the frame times (keyframe times may repeat).
+        for t in np.union1d(times, checks) if len(checks) else times:
             self.simulator.AdvanceTo(float(t))
-            z, ok = self._ReadLatent(context)
-            latents.append(z)
-            valid.append(ok)
-        self.simulator.AdvanceTo(t_end)
+            if t in times:
+                z, ok = self._ReadLatent(context)
+                latents.append(z)
+                valid.append(ok)
+            if t in checks:
+                certain = certain + 1 if self._Certain(context, early_stop) else 0
+                if certain >= EARLY_STOP_FRAMES:
+                    stop = float(t)
+                    break
+        if stop is None:
+            self.simulator.AdvanceTo(t_end)
         d = self.encoder.latent_dim
         Z = np.asarray(latents, dtype=np.float64).reshape(-1, d)
         ok = np.asarray(valid, dtype=bool)
@@ -837,6 +886,11 @@ class RolloutDiagram:
             rc = self.reward.GetMyContextFromRoot(context)
             mc = self.monitor.GetMyContextFromRoot(context)
             ret = self.reward.GetReturn(rc)
+            if stop is not None:
+                # The frames the full run would still have processed.
+                n_full = int(np.floor((t_end - self.offset) / self.period + 1e-9)) + 1
+                left = max(0, n_full - self.reward.GetNumSteps(rc))
+                ret += left * float(self.reward.GetBelief(rc) @ self.values)
             verdict = self.monitor.Verdict(mc)
             n_frames = self.monitor.GetNumSteps(mc)
             n_observed = self.monitor.GetNumObserved(mc)
@@ -893,8 +947,9 @@ class RolloutDiagram:
             n_observed=int(n_observed),
             perceived=perceived,
             X_WO_perceived=X_WO.GetAsMatrix4(),
-            sim_seconds=t_end,
+            sim_seconds=t_end if stop is None else stop,
             wall_seconds=time.perf_counter() - wall,
+            stopped_at=stop,
             frames=frames if record_frames or self.mode == "keyframe" else None,
             trajectory=traj,
             lid_trace=(np.array(log.sample_times()), lid_log.copy()),
@@ -926,6 +981,9 @@ class RlConfig:
         save_rollouts: also save every rollout's replay (not only the greedy ones).
         html: write a Meshcat HTML page per saved replay.
         seed: seeds the search and every object pose (module docstring).
+        early_stop: stop a continuous rollout after its path once the monitor
+            is this certain of success (:meth:`RolloutDiagram.Rollout`); None
+            (default): every rollout runs to its end, the thesis's protocol.
     """
 
     n_episodes: int = 5
@@ -938,6 +996,7 @@ class RlConfig:
     save_rollouts: bool = False
     html: bool = True
     seed: int = 0
+    early_stop: float | None = None
 
     def search_config(self) -> PI2ESCovConfig:
         n_elites = self.n_elites
@@ -1104,6 +1163,7 @@ def RunPolicySearch(
     }
     replays = _Replays(out_dir, cfg.html, done)
     t_start = time.perf_counter()
+    stop_kw = {} if cfg.early_stop is None else {"early_stop": float(cfg.early_stop)}
 
     def record(res: RolloutResult, name: str, seed: list[int], save: bool) -> dict:
         rec = res.record()
@@ -1134,6 +1194,7 @@ def RunPolicySearch(
                         np.random.default_rng(seed),
                         record_frames=record_frames,
                         metadata={"execution": name},
+                        **stop_kw,
                     )
                     outcomes.append((res, None))
                 except Exception as e:  # noqa: BLE001 - recorded, the search goes on
@@ -1156,6 +1217,7 @@ def RunPolicySearch(
                         "record_frames": record_frames,
                         "metadata": {"execution": name},
                         "keep_trajectory": bool(save),
+                        **stop_kw,
                     },
                 )
                 for theta, seed, name, save in batch

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -158,22 +159,27 @@ class _OneBadTheta(PI2ESCov):
         return super().tell(self._asked, returns)
 
 
-def test_parallel_rollouts_match_serial_and_failures_are_recorded(learned, scenario):
-    """Same seeds -> identical executions serially and with 2 local workers
-    (rebuilt from the spec); a rollout that raises is recorded with its error
-    and seed, gets its episode's worst return, and the search goes on."""
-    model = dc.replace(learned["model"], duration=1.5)
-    short = rl.RolloutDiagram(
+@pytest.fixture(scope="module")
+def short(learned, scenario):
+    """The fixture's models on 1.5 s paths (0.6 s settling): cheap rollouts."""
+    return rl.RolloutDiagram(
         scenario,
         "box1",
         "open",
-        model,
+        dc.replace(learned["model"], duration=1.5),
         learned["rep"],
         learned["hmm"],
         learned["values"],
-        settle=0.3,
+        settle=0.6,
         record_period=None,
     )
+
+
+def test_parallel_rollouts_match_serial_and_failures_are_recorded(short):
+    """Same seeds -> identical executions serially and with 2 local workers
+    (rebuilt from the spec); a rollout that raises is recorded with its error
+    and seed, gets its episode's worst return, and the search goes on."""
+    model = short.action_model
     cfg = rl.RlConfig(n_episodes=1, n_rollouts=3, n_elites=3, html=False, seed=4)
 
     def run(**backend):
@@ -212,6 +218,10 @@ def test_parallel_rollouts_match_serial_and_failures_are_recorded(learned, scena
     # The episode went on: the greedy checkpoint after it ran.
     assert len(serial["checkpoints"]) == 2
     assert "failed" not in serial["checkpoints"][1][0]
+    # A worker's copy of the spec keeps the key its built diagram is cached under.
+    copy = pickle.loads(pickle.dumps(short.spec))
+    assert copy.key() == short.spec.key()
+    assert pickle.loads(pickle.dumps(copy)).key() == short.spec.key()
     good = [r for r in strip(serial) if not r.get("failed")]
     assert serial["monitoring_accuracy_during_rl"] == pytest.approx(
         np.mean([r["monitor_correct"] for r in good])
@@ -290,3 +300,29 @@ def test_experiment_rl_is_registered_and_parses():
     assert out["ours"]["monitoring_accuracy_during_rl"]["mean"] == 0.75
     assert out["pca"] == {"n_runs": 0}
     assert "0.50±0.50" in format_table(out)
+
+
+def test_early_stop_extrapolates_the_return(short, monkeypatch):
+    """With ``early_stop`` a rollout ends 3 certain frames after its path; the
+    return is the frames' rewards so far plus the last one for each frame left.
+    (Certainty is forced here: the mechanics, not the monitor, are tested.)"""
+    monkeypatch.setattr(rl.RolloutDiagram, "_Certain", lambda self, c, thr: True)
+    theta = short.action_model.initial_params()
+    res = short.Rollout(
+        theta, np.random.default_rng([0, 1, 0]), record_frames=True, early_stop=0.9
+    )
+    path_end = 1.5
+    period = short.period
+    assert res.stopped_at is not None
+    assert path_end <= res.stopped_at <= path_end + 3 * period + 1e-3
+    assert res.sim_seconds == res.stopped_at < path_end + 0.6
+    rewards = np.asarray(res.frames["rewards"])
+    n_full = int(np.floor((path_end + 0.6 - short.offset) / period + 1e-9)) + 1
+    assert len(rewards) < n_full
+    expected = rewards.sum() + (n_full - len(rewards)) * rewards[-1]
+    assert res.ret == pytest.approx(expected, rel=1e-9)
+    assert res.record()["stopped_at"] == res.stopped_at
+    # Off (the default): the full run, no stop recorded.
+    full = short.Rollout(theta, np.random.default_rng([0, 1, 0]))
+    assert full.stopped_at is None and "stopped_at" not in full.record()
+    assert full.sim_seconds == pytest.approx(path_end + 0.6)
