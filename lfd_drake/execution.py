@@ -209,7 +209,7 @@ def _execute(job: Job, marker: str | None = None, worker: bool = False) -> JobRe
     try:
         with single_thread():
             value = job.fn(**job.kwargs)
-    except Exception as exc:  # noqa: BLE001 - reported as this job's failure
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - this job's failure
         return JobResult(
             key=job.key,
             seed=job.seed,
@@ -326,6 +326,9 @@ def _ray_error(exc: BaseException) -> str:
         return "WorkerCrashed: the Ray worker process died (WorkerCrashedError)"
     if isinstance(exc, rex.OutOfMemoryError):
         return "WorkerCrashed: killed by Ray's memory monitor (OutOfMemoryError)"
+    cause = getattr(exc, "cause", None)  # RayTaskError: what the task raised
+    if isinstance(cause, BaseException):
+        return _error_text(cause)
     first = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {first[0] if first else ''}".rstrip(": ")
 

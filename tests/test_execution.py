@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import uuid
 from pathlib import Path
 
@@ -61,6 +62,10 @@ def crashing_job(seed: int) -> None:
     os._exit(3)
 
 
+def exiting_job(seed: int) -> None:
+    sys.exit(2)
+
+
 def nested_job(seeds: list[int]) -> dict:
     """A job that runs its own local batch (e.g. rollouts inside an RL run)."""
     inner = run_jobs(_pendulum_jobs(seeds), backend="local", workers=2)
@@ -107,12 +112,16 @@ def serial_reference():
 
 
 def test_serial_reports_failures_with_seed(serial_reference):
-    jobs = _pendulum_jobs([0, 1]) + [Job("bad", failing_job, {"seed": 7}, seed=7)]
+    jobs = _pendulum_jobs([0, 1]) + [
+        Job("bad", failing_job, {"seed": 7}, seed=7),
+        Job("exit", exiting_job, {"seed": 8}, seed=8),
+    ]
     res = run_jobs(jobs)
-    assert [r.ok for r in res] == [True, True, False]
+    assert [r.ok for r in res] == [True, True, False, False]
     assert res[2].seed == 7 and res[2].key == "bad"
     assert res[2].error == "ValueError: diverged at seed 7"
     assert any("failing_job" in line for line in res[2].traceback)
+    assert res[3].error == "SystemExit: 2" and res[3].seed == 8
     _assert_same(res[:2], serial_reference[:2])
 
 
