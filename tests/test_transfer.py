@@ -376,6 +376,14 @@ def test_experiment_resumes_and_cli(run, data_dir, capsys):
     assert again["object"]["run"]["computed"] == 0
     assert again["object"]["run"]["skipped"] == (2 + 2) * 2 * 2
     assert len((out / RESULTS_FILE).read_text().splitlines()) == n_lines
+    # Summarising only runs nothing, even for records that are missing.
+    partial = run_transfer(
+        data_dir, "object", "all,2", seeds=3, out=out, summary_only=True, **SETTINGS
+    )["object"]
+    assert partial["run"]["computed"] == 0 and partial["run"]["summary_only"]
+    assert partial["counts"]["all"]["2"]["untested"] == 0
+    assert partial["pairs"][0]["limits"]["2"]["with"]["n"] == 2
+    assert len((out / RESULTS_FILE).read_text().splitlines()) == n_lines
     with pytest.raises(ValueError, match="other settings"):
         run_transfer(data_dir, "object", "2", seeds=1, out=out, epochs=EPOCHS + 1)
 

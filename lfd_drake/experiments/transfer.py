@@ -84,6 +84,7 @@ are then computed once):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses as dc
 import json
 import sys
@@ -536,8 +537,9 @@ def summarize_transfer(
 ) -> dict[str, Any]:
     """Per pair and limit: accuracy with / without transfer (mean, std over seeds,
     ``ddof = 0``), the test's p-value and the effect; per limit (all modes and each
-    mode) the counts of positive / negative / no significant effect. Only seeds
-    with both results count (so the comparison stays paired by split)."""
+    mode) the counts of positive / negative / no significant effect, and
+    ``untested``: pairs with fewer than 2 seeds (no test). Only seeds with both
+    results count (so the comparison stays paired by split)."""
     seed_set = {int(s) for s in seeds}
     got: dict[tuple[str, str, int, int], dict[str, Any]] = {}
     for r in records:
@@ -583,12 +585,17 @@ def summarize_transfer(
     for lim in limits:
         name = format_limit(lim)
         for group in counts:
-            tests = [
-                p["limits"][name]["test"]
-                for p in per_pair
-                if "test" in p["limits"][name] and group in ("all", p["mode"])
+            cells = [p["limits"][name] for p in per_pair if group in ("all", p["mode"])]
+            tested = [
+                c["test"]
+                for c in cells
+                if "test" in c and c["test"]["p_value"] is not None
             ]
-            counts[group][name] = count_effects(tests)
+            # Pairs with fewer than 2 seeds on a side have no test.
+            counts[group][name] = {
+                **count_effects(tested),
+                "untested": len(cells) - len(tested),
+            }
     return {
         "setting": setting,
         "title": TITLES[setting],
@@ -632,6 +639,13 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
         rows = [[f"data limit ({group} modes)" if group == "all" else group, *limits]]
         for eff in EFFECTS:
             rows.append([label[eff], *(str(by_lim[lim][eff]) for lim in limits)])
+        if any(by_lim[lim].get("untested") for lim in limits):
+            rows.append(
+                [
+                    "Untested (< 2 seeds)",
+                    *(str(by_lim[lim].get("untested", 0)) for lim in limits),
+                ]
+            )
         out += ["", *_grid(rows, 1)]
     out += ["", "Per pair: accuracy (%) mean ± std over seeds"]
     rows = [
@@ -790,6 +804,7 @@ def run_transfer(
     progress: bool = False,
     backend: str | None = None,
     address: str | None = None,
+    summary_only: bool = False,
 ) -> dict[str, dict[str, Any]]:
     """Run the transfer experiment(s) (see the module docstring) and write ``out``.
 
@@ -800,7 +815,10 @@ def run_transfer(
     ``lfd-drake dataset features``; sets without it are left out).
     ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
     ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
-    :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them. The other
+    :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them.
+    ``summary_only``: compute nothing; summarise the records ``results.jsonl``
+    has so far (also while another run is appending to it) into the summaries,
+    tables and figures. The other
     arguments are as for :func:`~lfd_drake.experiments.monitoring.run_monitoring`.
 
     Returns ``{setting: summary}`` (also ``out/summary_{setting}.json``), each with
@@ -897,17 +915,19 @@ def run_transfer(
     failed: list[dict[str, Any]] = []
     computed = 0
     summaries: dict[str, dict[str, Any]] = {}
-    with _out_lock(out_dir):
+    # summary_only: no lock (a run may be appending), nothing rewritten or run.
+    lock = contextlib.nullcontext() if summary_only else _out_lock(out_dir)
+    with lock:
         recs, damaged = _parse_lines(results_path)
-        if damaged:
+        if damaged and not summary_only:
             warnings.warn(
                 f"{results_path}: dropped torn or unreadable lines",
                 RuntimeWarning,
                 stacklevel=2,
             )
-        if force:
+        if force and not summary_only:
             recs = [r for r in recs if _rec_key(r) not in wanted]
-        if damaged or force:
+        if (damaged or force) and not summary_only:
             _rewrite_lines(results_path, recs)
         done: set[tuple[str, str, int, int]] = set()
         for r in recs:
@@ -964,7 +984,7 @@ def run_transfer(
             for j in todo
         ]
         n_todo = sum(len(j.limits) for j in todo)
-        if todo:
+        if todo and not summary_only:
             bar = tqdm(
                 total=n_todo, desc="transfer", disable=not progress, file=sys.stderr
             )
@@ -1019,6 +1039,7 @@ def run_transfer(
                 files["figure"] = FIGURES[s]
             summary["files"] = files
             summary["run"] = {
+                "summary_only": bool(summary_only),
                 "records_total": len(wanted),
                 "computed": computed,
                 "skipped": len(done),
@@ -1079,6 +1100,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             alpha=args.alpha,
             first_seed=args.first_seed,
             force=args.force,
+            summary_only=args.summary_only,
             plots=not args.no_plots,
             progress=not (args.quiet or args.json),
         )
@@ -1186,6 +1208,11 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         help="drop demos whose physics outcome disagreed with their label",
     )
     p.add_argument("--force", action="store_true", help="recompute finished records")
+    p.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="run nothing: summarise the records in OUT so far (also during a run)",
+    )
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summaries as JSON")
