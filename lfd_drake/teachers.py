@@ -698,7 +698,7 @@ def _drawer_close_slipped_path(d: _Draft, geom, p: LidPathParams, rng) -> None:
 
 
 def _drawer_shoved_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(p, sweep_to=-_u(rng, (0.045, 0.065)))
+    return dc.replace(p, sweep_to=-_u(rng, (0.06, 0.08)))
 
 
 #: Near-miss kinds of a drawer (progress in metres): ``open`` - pulled only part

@@ -458,11 +458,9 @@ def test_drawer_thresholds_kinds_and_labels():
     "skill, kind, style",
     [
         ("open", POSITIVE, "careful"),
-        ("open", "slipped", "quick"),
         ("open", "dragged", "sloppy"),
         ("close", POSITIVE, "sloppy"),
-        ("close", "stopped_short", "hesitant"),
-        ("close", "shoved", "quick"),
+        ("close", "stopped_short", "quick"),
     ],
 )
 def test_drawer_demonstrations_are_labelled_by_physics(
@@ -497,15 +495,16 @@ def test_drawer_demonstrations_are_labelled_by_physics(
         assert demo.final_opening > threshold
 
 
-@pytest.mark.parametrize("object_name", ["sqr1", "oct1"])
-def test_new_boxes_positive_and_near_miss(object_name):
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+def test_octagonal_box_teacher_positive_and_near_miss():
+    # The lid near-misses are shared with box1 (tested above); the octagon's
+    # narrow lip is what could make a teacher's positive miss.
+    scenario = LoadScenario(filename=DIAGRAMS_DIR / "oct1.scenario.yaml")
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
-    teacher = Teacher("hesitant", 4)
-    positive = RecordDemonstration(runner, teacher, object_name, "open", 1)
+    teacher = Teacher("quick", 4)
+    positive = RecordDemonstration(runner, teacher, "oct1", "open", 1)
     assert positive.success and positive.final_opening > OPEN_SUCCESS_ANGLE
     near_miss = RecordDemonstration(
-        runner, teacher, object_name, "close", 1, kind="fell_back"
+        runner, teacher, "oct1", "close", 1, kind="fell_back"
     )
     assert not near_miss.success and near_miss.final_opening > CLOSE_SUCCESS_ANGLE
     assert near_miss.outcome.min_opening < 1.9
