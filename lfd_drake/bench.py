@@ -410,6 +410,7 @@ def bench_rollouts(
         "peak_rss_mb": {},
         "warmup_seconds": {},
         "seconds": {},
+        "cpu_seconds_per_rollout": {},
         "load_average_before": [round(x, 2) for x in os.getloadavg()],
         "cpu_count": os.cpu_count(),
         **info,
@@ -440,6 +441,9 @@ def bench_rollouts(
         out["seconds"][str(w)] = round(wall, 2)
         out["rollouts_per_minute"][str(w)] = round(60.0 * rollouts / wall, 3)
         out["peak_rss_mb"][str(w)] = [round(x, 1) for x in rss.values()]
+        out["cpu_seconds_per_rollout"][str(w)] = round(
+            float(np.mean([v["cpu_seconds"] for v in done])), 3
+        )
         if w == 1:
             one_worker = done
     base = out["rollouts_per_minute"][str(workers[0])]
@@ -490,13 +494,13 @@ def bench_train(
     settings = MonitoringSettings(epochs=epochs, eval_every=epochs)
     with single_thread():
         rep = _make_rep("ours", "continuous", seed, settings)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rep.fit(pairs)
-        train = time.perf_counter() - t
+        train, train_cpu = time.perf_counter() - t, time.process_time() - c
         latents = rep.transform_demos(pairs)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         hmm = _goal_hmm(seed + 1, hmm_restarts).fit(latents)
-        hmm_seconds = time.perf_counter() - t
+        hmm_seconds, hmm_cpu = time.perf_counter() - t, time.process_time() - c
     return {
         "data": where,
         "demos": len(pairs),
@@ -505,6 +509,10 @@ def bench_train(
         "train_seconds": round(train, 3),
         "seconds_per_epoch": round(train / max(1, epochs), 5),
         "hmm_fit_seconds": round(hmm_seconds, 3),
+        # CPU seconds: what an idle core would take (the wall time above
+        # includes waiting for a busy machine).
+        "train_cpu_seconds": round(train_cpu, 3),
+        "hmm_fit_cpu_seconds": round(hmm_cpu, 3),
         "hmm_restarts": int(hmm_restarts),
         "hmm_states": int(hmm.n_states_),
         "prepare_seconds": round(prepare, 2),
