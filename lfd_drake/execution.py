@@ -395,7 +395,11 @@ def _run_ray(
                     try:
                         yield ray.get(ref)
                     except ray.exceptions.RayError as exc:
-                        yield _failed(refs[ref], _ray_error(exc))
+                        # One line of error; the rest (Ray's traceback) apart.
+                        lines = _ray_error(exc).splitlines() or [type(exc).__name__]
+                        result = _failed(refs[ref], lines[0])
+                        result.traceback = lines[1:] or None
+                        yield result
         finally:
             for ref in waiting:
                 with contextlib.suppress(Exception):
