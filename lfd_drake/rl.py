@@ -127,12 +127,11 @@ EARLY_STOP_FRAMES = 3
 
 
 def start_opening(object_name: str, skill: str) -> float:
-    """The lid angle an execution of ``skill`` starts from (closed / fully open)."""
-    from lfd_drake.scripted import OBJECT_GEOMETRY
+    """The opening an execution of ``skill`` starts from (closed / fully open lid
+    or pulled-out drawer: :func:`lfd_drake.scripted.StartOpening`)."""
+    from lfd_drake.scripted import StartOpening
 
-    if skill not in ("open", "close"):
-        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-    return 0.0 if skill == "open" else float(OBJECT_GEOMETRY[object_name].max_angle)
+    return float(StartOpening(object_name, skill))
 
 
 # --------------------------------------------------------------------------- demos
@@ -938,7 +937,7 @@ class RolloutDiagram:
             monitor_success=bool(verdict.success) if verdict is not None else False,
             monitor_score=float(verdict.score) if verdict is not None else np.nan,
             monitor_reason=str(verdict.reason) if verdict is not None else "none",
-            success=LabelOutcome(self.skill, angle, moved),
+            success=LabelOutcome(self.skill, angle, moved, self.object_name),
             final_opening=angle,
             displacement=moved,
             max_opening=float(lid_log.max()) if lid_log.size else angle,

@@ -846,7 +846,7 @@ def scripted_reference_main(args: argparse.Namespace, skill: str) -> int:
     plt.close(fig)
     final = result.final_opening[args.object]
     moved = result.object_displacement[args.object]
-    success = LabelOutcome(skill, final, moved)
+    success = LabelOutcome(skill, final, moved, args.object)
     summary = {
         "object": args.object,
         "skill": skill,
