@@ -43,7 +43,7 @@ def test_adapted_encoder_mimics_source_latent_on_held_out_pairs(source_model):
     z_test = np.concatenate(source_model.transform_demos(src_test))
     z_var = float(np.var(z_test, axis=0).mean())
     assert adapted.history_[-1] < 0.05 * adapted.history_[0]
-    # Measured: 0.0077 against 0.115 (fresh) and 0.029 (mean latent).
+    # Measured: 0.0068 against 0.111 (fresh) and 0.029 (mean latent).
     assert mse < 0.1 * mse_fresh, (mse, mse_fresh)
     assert mse < 0.5 * z_var, (mse, z_var)
     # Deterministic from the seed.
