@@ -612,10 +612,11 @@ def compare_features(
             )
         ax.set_xticks(np.arange(len(kinds)), [k.upper() for k in kinds])
         ax.set_title(f"{mode}, {thr} threshold")
-        ax.set_ylim(40, 100)
+        ax.set_ylim(40, 110)
+        ax.set_yticks(range(40, 101, 10))
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("monitoring accuracy (%)")
-    axes[1].legend(loc="lower right", fontsize=8)
+    axes[1].legend(loc="upper right", fontsize=8, ncol=3)
     fig.tight_layout()
     with atomic_open(out / "fig6_3_features.png") as f:
         fig.savefig(f, format="png", dpi=110)
