@@ -119,6 +119,9 @@ IMPERFECT_SWEEP_TO: dict[str, tuple[float, float]] = {
     "open": (1.42, 1.50),
     "close": (1.56, 1.64),
 }
+#: Keyframe-mode returns (:class:`RolloutDiagram`'s ``keyframe_return``).
+KEYFRAME_RETURNS = ("sum", "mean", "last")
+
 #: Version of ``rl_state.json``.
 STATE_VERSION = 1
 STATE_FILE = "rl_state.json"
@@ -585,6 +588,10 @@ class RolloutDiagram:
         pcae: the PCAE encoder (default the shipped weights).
         settle: seconds simulated after the path's end.
         record_period: period of the replay logger (None: no replays).
+        keyframe_return: keyframe mode's return from the POMRP step rewards at
+            the keyframes: ``"sum"`` (the thesis's ``sum_t p_t . V``, default),
+            ``"mean"`` (the sum over the number of keyframes) or ``"last"`` (the
+            last keyframe's reward: only where the execution ended up counts).
     """
 
     def __init__(
@@ -602,6 +609,7 @@ class RolloutDiagram:
         period: float = DEFAULT_PERIOD,
         settle: float = 1.5,
         record_period: float | None = 1.0 / 30.0,
+        keyframe_return: str = "sum",
         _spec: RolloutSpec | None = None,
     ) -> None:
         from lfd_drake.perception.systems import AddPerceptionChain
@@ -621,8 +629,15 @@ class RolloutDiagram:
                 "period": period,
                 "settle": settle,
                 "record_period": record_period,
+                "keyframe_return": keyframe_return,
             },
         )
+        if keyframe_return not in KEYFRAME_RETURNS:
+            raise ValueError(
+                f"keyframe_return must be one of {KEYFRAME_RETURNS}, got "
+                f"{keyframe_return!r}"
+            )
+        self.keyframe_return = keyframe_return
         self.scenario = scenario
         self.object_name = object_name
         self.skill = skill
@@ -898,6 +913,10 @@ class RolloutDiagram:
                 X = np.where(ok[:, None], Z, np.nan)
                 beliefs = forward_beliefs(self.goal_hmm.hmm_, X, observed=ok)
                 ret = episode_return(beliefs, self.values)
+                if self.keyframe_return == "mean":
+                    ret /= len(ok)
+                elif self.keyframe_return == "last":
+                    ret = float(beliefs[-1] @ self.values)
                 verdict = self.goal_hmm.monitor(Z[ok])
             else:
                 ret = 0.0

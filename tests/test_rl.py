@@ -326,3 +326,35 @@ def test_early_stop_extrapolates_the_return(short, monkeypatch):
     full = short.Rollout(theta, np.random.default_rng([0, 1, 0]))
     assert full.stopped_at is None and "stopped_at" not in full.record()
     assert full.sim_seconds == pytest.approx(path_end + 0.6)
+
+
+def test_keyframe_returns(scenario):
+    """Keyframe mode: the return is the sum, mean or last of the keyframes' POMRP
+    rewards, as asked; an unknown kind is refused before anything is built."""
+    from lfd_drake.teachers import TEACHER_STYLES
+
+    torch.set_num_threads(1)
+    demos = rl.RecordActionDemos(
+        scenario,
+        "box1",
+        "open",
+        "keyframe",
+        2,
+        seed=5,
+        style=TEACHER_STYLES["careful"],
+        progress=False,
+    )
+    positives = [(d.features, d.actions) for d in demos]
+    rep, hmm, values, _ = rl.TrainGoalModel(
+        "pca", "keyframe", positives, seed=0, hmm_restarts=1
+    )
+    model = rl.FitActionModel(demos, "keyframe", "open")
+    args = (scenario, "box1", "open", model, rep, hmm, values)
+    with pytest.raises(ValueError, match="keyframe_return"):
+        rl.RolloutDiagram(*args, keyframe_return="first")
+    rollouts = rl.RolloutDiagram(*args, keyframe_return="last", record_period=None)
+    res = rollouts.Rollout(model.initial_params(), np.random.default_rng([0, 0, 0]))
+    rewards = np.asarray(res.frames["rewards"])
+    assert len(rewards) == res.n_frames >= 3
+    assert res.ret == pytest.approx(rewards[-1], abs=1e-9)
+    assert res.ret != pytest.approx(rewards.sum())

@@ -98,6 +98,9 @@ class RlSettings:
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
     #: x 1.41) because a handful of demos of one teacher vary little.
     exploration_scale: float = 2.0
+    #: Keyframe mode's return (``lfd_drake.rl.KEYFRAME_RETURNS``): the sum of the
+    #: keyframes' POMRP rewards (the thesis), their mean, or the last one.
+    keyframe_return: str = "sum"
     save_rollouts: bool = False
     html: bool = True
 
@@ -301,6 +304,7 @@ def run_one(
         hmm,
         values,
         meshcat=meshcat,
+        keyframe_return=settings.keyframe_return,
     )
     build_seconds = time.perf_counter() - t1
     report = RunPolicySearch(
@@ -700,6 +704,7 @@ def _settings_from_args(
         "n_rollouts",
         "n_greedy",
         "exploration_scale",
+        "keyframe_return",
     ):
         v = getattr(args, name, None)
         if v is not None:
@@ -724,6 +729,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rollouts", dest="n_rollouts", type=int, default=None)
     p.add_argument("--greedy", dest="n_greedy", type=int, default=None)
     p.add_argument("--exploration-scale", type=float, default=None)
+    p.add_argument(
+        "--keyframe-return",
+        choices=["sum", "mean", "last"],
+        default=None,
+        help="keyframe mode's return from the keyframes' rewards (default: sum)",
+    )
     p.add_argument("--save-rollouts", action="store_true", help="replay every rollout")
     p.add_argument("--no-html", action="store_true", help="no HTML replays")
     p.add_argument(
