@@ -582,3 +582,19 @@ def test_summary_cli(dataset_dir, capsys):
 def test_summary_of_empty_dir(tmp_path):
     assert summarize(tmp_path) == []
     assert "no demonstration sets" in format_summary_table([])
+
+
+def test_a_definition_that_only_adds_sets_extends_the_stored_one():
+    import dataclasses as dc
+
+    from lfd_drake import REPO_DIR
+    from lfd_drake.dataset_spec import ExtendsDefinition, LoadDatasetSpec
+
+    spec = LoadDatasetSpec(REPO_DIR / "datasets" / "standard.yaml")
+    objects = {s.object for s in spec.sets}
+    assert {"box1", "box2", "oct1", "sqr1", "drawer"} <= objects
+    old = dc.replace(spec, sets=[s for s in spec.sets if s.object in ("box1", "box2")])
+    assert ExtendsDefinition(old, spec) and not ExtendsDefinition(spec, old)
+    changed = dc.replace(old, sets=[dc.replace(old.sets[0], positives=39)])
+    assert not ExtendsDefinition(changed, spec)
+    assert not ExtendsDefinition(dc.replace(old, seed=1), spec)
