@@ -168,8 +168,13 @@ def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
             assert counts[(obj, skill, "keyframe")] == (40, 40)
     assert counts[("box1", "open", "continuous")] == (50, 50)
     assert counts[("box2", "close", "continuous")] == (30, 30)
+    # The issue-7 objects, keyframe only (Table 5.1: oct1, sqr1 30+30, drawer 20+20).
+    for obj, n in (("oct1", 30), ("sqr1", 30), ("drawer", 20)):
+        for skill in ("open", "close"):
+            assert counts[(obj, skill, "keyframe")] == (n, n)
+            assert (obj, skill, "continuous") not in counts
     jobs = JobsFromSpec(spec)
-    assert len(jobs) == 4 * 80 + 2 * 100 + 2 * 60
+    assert len(jobs) == 4 * 80 + 2 * 100 + 2 * 60 + 2 * (60 + 60 + 40)
     assert len({(j.object_name, j.skill, j.mode, j.demo_index) for j in jobs}) == len(
         jobs
     )
