@@ -1411,6 +1411,32 @@ def monitoring_main(args: argparse.Namespace) -> int:
     return 1 if summary["run"]["failed"] else 0
 
 
+def add_training_arguments(p: argparse.ArgumentParser) -> None:
+    """The representation / goal-model training options (``--epochs``,
+    ``--eval-every``, ``--latent-dim``, ``--hmm-restarts``, ``--val-hmm-restarts``),
+    shared by the experiments that train them."""
+    p.add_argument(
+        "--epochs", type=int, default=None, help="epochs of ours (default 400)"
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=50,
+        help="validation accuracy every N epochs (default %(default)s)",
+    )
+    p.add_argument("--latent-dim", type=int, default=8, help="latent size (default 8)")
+    p.add_argument(
+        "--hmm-restarts", type=int, default=3, help="Baum-Welch restarts (default 3)"
+    )
+    p.add_argument(
+        "--val-hmm-restarts",
+        type=int,
+        default=None,
+        help="restarts of the validation HMMs (default: as --hmm-restarts, and the "
+        "kept epoch's HMM is reused)",
+    )
+
+
 def register_monitoring(experiment_subparsers: Any) -> argparse.ArgumentParser:
     """Add ``monitoring`` to the ``experiment`` sub-parsers."""
     p = experiment_subparsers.add_parser(
@@ -1441,26 +1467,7 @@ def register_monitoring(experiment_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--ablation", action="store_true", help="add the ablation variants of ours"
     )
-    p.add_argument(
-        "--epochs", type=int, default=None, help="epochs of ours (default 400)"
-    )
-    p.add_argument(
-        "--eval-every",
-        type=int,
-        default=50,
-        help="validation accuracy every N epochs (default %(default)s)",
-    )
-    p.add_argument("--latent-dim", type=int, default=8, help="latent size (default 8)")
-    p.add_argument(
-        "--hmm-restarts", type=int, default=3, help="Baum-Welch restarts (default 3)"
-    )
-    p.add_argument(
-        "--val-hmm-restarts",
-        type=int,
-        default=None,
-        help="restarts of the validation HMMs (default: as --hmm-restarts, and the "
-        "kept epoch's HMM is reused)",
-    )
+    add_training_arguments(p)
     p.add_argument(
         "--only-agreeing",
         action="store_true",

@@ -118,6 +118,7 @@ from lfd_drake.experiments.monitoring import (
     _single_thread,
     _stats,
     _stream,
+    add_training_arguments,
     load_tasks,
     split_indices,
 )
@@ -1162,25 +1163,7 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         "--mode", default=None, help="keyframe and/or continuous (default: both)"
     )
     add_backend_arguments(p)
-    p.add_argument(
-        "--epochs", type=int, default=None, help="epochs of ours (default 400)"
-    )
-    p.add_argument(
-        "--eval-every",
-        type=int,
-        default=50,
-        help="validation accuracy every N epochs (default %(default)s)",
-    )
-    p.add_argument("--latent-dim", type=int, default=8, help="latent size (default 8)")
-    p.add_argument(
-        "--hmm-restarts", type=int, default=3, help="Baum-Welch restarts (default 3)"
-    )
-    p.add_argument(
-        "--val-hmm-restarts",
-        type=int,
-        default=None,
-        help="restarts of the validation HMMs (default: as --hmm-restarts)",
-    )
+    add_training_arguments(p)
     p.add_argument(
         "--lr-scale",
         type=float,
