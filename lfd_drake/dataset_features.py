@@ -61,6 +61,7 @@ import h5py
 import numpy as np
 
 from lfd_drake.fileio import atomic_open
+from lfd_drake.perception.evaluate import StaticCameraRig
 
 __all__ = [
     "FEATURE_DIMS",
@@ -192,7 +193,7 @@ def object_poses(demo: Any) -> np.ndarray:
     return out
 
 
-class FrameRenderer:
+class FrameRenderer(StaticCameraRig):
     """The station of a demo's scenario, rendering a given configuration.
 
     Args:
@@ -202,48 +203,17 @@ class FrameRenderer:
     """
 
     def __init__(self, scenario_yaml: str, object_name: str, rgb: bool = True) -> None:
-        from lfd_drake.perception.systems import (
-            ObjectPoseEstimator,
-            ObjectSegmenter,
-            PoseConfigFor,
-            RobotLabels,
-            SegmentationConfigFor,
-        )
         from lfd_drake.scenario import LoadScenario
-        from lfd_drake.station import GetPlant, MakeStation
+        from lfd_drake.station import MakeStation
 
         scenario = LoadScenario(data=scenario_yaml)
         scenario = LoadScenario(
             data=f"cameras: {{camera: {{rgb: {'true' if rgb else 'false'}}}}}",
             defaults=scenario,
         )
-        self.scenario = scenario
-        self.station = MakeStation(scenario, camera_holds=False)
-        self.context = self.station.CreateDefaultContext()
-        self.plant = GetPlant(self.station)
-        self.plant_context = self.station.GetMutableSubsystemContext(
-            self.plant, self.context
+        super().__init__(
+            MakeStation(scenario, camera_holds=False), scenario, object_name
         )
-        self.sensor = self.station.GetSubsystemByName("camera")
-        self.sensor_context = self.station.GetMutableSubsystemContext(
-            self.sensor, self.context
-        )
-        names = {s.get_name() for s in self.station.GetSystems()}
-        self.noise = (
-            self.station.GetSubsystemByName("camera.depth_noise")
-            if "camera.depth_noise" in names
-            else None
-        )
-        self.segmenter = ObjectSegmenter(
-            scenario.cameras["camera"],
-            RobotLabels(self.station, scenario.robot.model_instance),
-            SegmentationConfigFor(scenario, object_name),
-        )
-        self.estimator = ObjectPoseEstimator(PoseConfigFor(scenario, object_name))
-        obj = next(o for o in scenario.objects if o.name == object_name)
-        instance = self.plant.GetModelInstanceByName(object_name)
-        self._base = self.plant.GetBodyByName(obj.base_body, instance)
-        self._hinge = self.plant.GetJointByName(obj.outcome_joint, instance)
         self._panda = self.plant.GetModelInstanceByName(scenario.robot.model_instance)
         self.rgb = bool(rgb)
 

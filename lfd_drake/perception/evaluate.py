@@ -7,14 +7,66 @@ the perception chain; the chain itself never sees it.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
 
 from lfd_drake.perception.geometry import segmentation_iou
 
+if TYPE_CHECKING:
+    from pydrake.math import RigidTransform
 
-class PerceptionProbe:
+
+class StaticCameraRig:
+    """A station built for rendering chosen configurations (no simulation): its
+    context, the plant and camera sub-contexts, the depth-noise system (None when
+    the scenario has none), and the object's segmenter, pose estimator, base body
+    and outcome joint. Shared by :class:`PerceptionProbe` and
+    :class:`lfd_drake.dataset_features.FrameRenderer`.
+    """
+
+    def __init__(self, station, scenario, object_name: str) -> None:
+        from lfd_drake.perception.systems import (
+            ObjectPoseEstimator,
+            ObjectSegmenter,
+            PoseConfigFor,
+            RobotLabels,
+            SegmentationConfigFor,
+        )
+        from lfd_drake.station import GetPlant
+
+        self.scenario = scenario
+        self.object_name = object_name
+        self.station = station
+        self.context = station.CreateDefaultContext()
+        self.plant = GetPlant(station)
+        self.plant_context = station.GetMutableSubsystemContext(
+            self.plant, self.context
+        )
+        self.sensor = station.GetSubsystemByName("camera")
+        self.sensor_context = station.GetMutableSubsystemContext(
+            self.sensor, self.context
+        )
+        names = {s.get_name() for s in station.GetSystems()}
+        self.noise = (
+            station.GetSubsystemByName("camera.depth_noise")
+            if "camera.depth_noise" in names
+            else None
+        )
+        self.robot_labels = RobotLabels(station, scenario.robot.model_instance)
+        self.segmenter = ObjectSegmenter(
+            scenario.cameras["camera"],
+            self.robot_labels,
+            SegmentationConfigFor(scenario, object_name),
+        )
+        self.estimator = ObjectPoseEstimator(PoseConfigFor(scenario, object_name))
+        self.obj = next(o for o in scenario.objects if o.name == object_name)
+        instance = self.plant.GetModelInstanceByName(object_name)
+        self._base = self.plant.GetBodyByName(self.obj.base_body, instance)
+        self._hinge = self.plant.GetJointByName(self.obj.outcome_joint, instance)
+
+
+class PerceptionProbe(StaticCameraRig):
     """Renders views of one object with the station camera and scores perception.
 
     Each :meth:`View` draws the object pose from the scenario's distribution, the
@@ -23,48 +75,14 @@ class PerceptionProbe:
     """
 
     def __init__(self, scenario, object_name: str, pcae=None) -> None:
-        from lfd_drake.perception.systems import (
-            ObjectPoseEstimator,
-            ObjectSegmenter,
-            PointCloudEncoder,
-            PoseConfigFor,
-            RobotLabels,
-            SegmentationConfigFor,
-        )
-        from lfd_drake.station import GetPlant, MakeControllerPlant, MakeStation
+        from lfd_drake.perception.systems import PointCloudEncoder
+        from lfd_drake.station import MakeControllerPlant, MakeStation
 
-        self.scenario = scenario
-        self.object_name = object_name
-        self.station = MakeStation(scenario)
-        self.context = self.station.CreateDefaultContext()
-        self.plant = GetPlant(self.station)
-        self.plant_context = self.station.GetMutableSubsystemContext(
-            self.plant, self.context
-        )
-        self.sensor = self.station.GetSubsystemByName("camera")
-        self.sensor_context = self.station.GetMutableSubsystemContext(
-            self.sensor, self.context
-        )
-        names = {s.get_name() for s in self.station.GetSystems()}
-        self.noise = (
-            self.station.GetSubsystemByName("camera.depth_noise")
-            if "camera.depth_noise" in names
-            else None
-        )
-        self.robot_labels = RobotLabels(self.station)
-        self.segmenter = ObjectSegmenter(
-            scenario.cameras["camera"],
-            self.robot_labels,
-            SegmentationConfigFor(scenario, object_name),
-        )
-        self.estimator = ObjectPoseEstimator(PoseConfigFor(scenario, object_name))
+        super().__init__(MakeStation(scenario), scenario, object_name)
         self.encoder = PointCloudEncoder(pcae) if pcae is not None else None
         self.controller_plant = MakeControllerPlant(scenario)
         instance = self.plant.GetModelInstanceByName(object_name)
         self.object_ids = [int(b) for b in self.plant.GetBodyIndices(instance)]
-        self.obj = next(o for o in scenario.objects if o.name == object_name)
-        self._base = self.plant.GetBodyByName(self.obj.base_body, instance)
-        self._hinge = self.plant.GetJointByName(self.obj.outcome_joint, instance)
 
     def View(
         self,
@@ -74,6 +92,8 @@ class PerceptionProbe:
         X_WO: RigidTransform | None = None,
     ) -> dict:
         """Renders one view; returns images, ground truth and perception outputs."""
+        from pydrake.math import RigidTransform, RollPitchYaw
+
         from lfd_drake.scripted import GeometryOf, object_path, to_world
         from lfd_drake.station import ResetRobot, SolveInverseKinematics
 
@@ -138,6 +158,8 @@ class PerceptionProbe:
     def Score(self, view: dict) -> dict:
         """IoU against the label image, position [cm] and yaw [deg] errors, and the
         fraction of robot points that the self-filter removed."""
+        from pydrake.math import RollPitchYaw
+
         s = self.segmenter._stride
         labels = view["label"][::s, ::s]
         valid = np.isfinite(view["depth"][::s, ::s])
