@@ -369,6 +369,76 @@ def test_domain_adaptation_runs_and_beats_untrained_encoder(tmp_path):
     assert (out / "fig8_5_domain.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
+    from lfd_drake.experiments.monitoring import _derived_seed
+    from lfd_drake.experiments.transfer import _limited_indices, _pretrain_source
+    from lfd_drake.learning.domain import DomainAdaptedEncoder
+    from lfd_drake.learning.goal_model import GoalHMM
+
+    data = make_dataset(tmp_path / "data")
+    _write_rgb_sidecars(data)
+    name = "box1_open_keyframe"
+    src = load_tasks(data, [name])[0]
+    tgt = load_tasks(data, [name], features="rgb")[0]
+    seed, limits = 0, (None, 2)
+    recs = {}
+    for variant in ("source", "refit"):
+        st = TransferSettings(**SETTINGS, domain_hmm=variant)
+        job = TransferJob("domain", name, seed, name, limits, "rgb")
+        recs[variant] = {r["limit"]: r for r in run_transfer_job(job, tgt, src, st)}
+        assert all(r["error"] is None for r in recs[variant].values())
+        assert all(
+            r["domain_settings"] == {"hmm": variant, "version": 2}
+            for r in recs[variant].values()
+        )
+    st = TransferSettings(**SETTINGS)
+    source_model, source_hmm, _ = _pretrain_source(
+        src, seed, st.monitoring(), keep_hmm=True
+    )
+    split = target_split(tgt, seed)
+    val = ([tgt.positives[i] for i in split["val"]],) + (
+        [src.positives[i] for i in split["val"]],
+    )
+    for limit in limits:
+        s, r = recs["source"][limit], recs["refit"][limit]
+        # Same split, same adapted encoder, hence the same latent errors.
+        assert s["test_latent_mse"] == r["test_latent_mse"]
+        assert s["source_accuracy"] == r["source_accuracy"]
+        # source: the source goal HMM, its threshold from the source latents.
+        assert s["threshold"] == source_hmm.threshold_
+        assert s["n_states"] == source_hmm.n_states_
+        # refit: a goal HMM fitted on the adapted latents of the limited target
+        # training demos, with the other arms' HMM seed.
+        idx = _limited_indices(split, limit)
+        adapted = DomainAdaptedEncoder(
+            source_model, epochs=EPOCHS, seed=_derived_seed(seed, name, 2)
+        ).fit(
+            [tgt.positives[i] for i in idx],
+            [src.positives[i] for i in idx],
+            validation=val,
+        )
+        assert adapted.latent_mse(
+            [tgt.positives[i] for i in split["test"]],
+            [src.positives[i] for i in split["test"]],
+        ) == pytest.approx(r["test_latent_mse"])
+        hmm = GoalHMM(n_init=1, seed=r["hmm_seed"], n_threads=1).fit(
+            adapted.transform_demos([tgt.positives[i] for i in idx])
+        )
+        assert r["threshold"] == pytest.approx(hmm.threshold_)
+        assert r["n_states"] == hmm.n_states_
+        assert r["threshold"] != s["threshold"]
+    # A run of the other variant refuses the stored domain records.
+    out = tmp_path / "out"
+    run_transfer(data, "domain", "2", seeds=1, out=out, sets=name, **SETTINGS)
+    with pytest.raises(ValueError, match="other settings"):
+        run_transfer(
+            data, "domain", "2", seeds=1, out=out, sets=name, domain_hmm="refit",
+            **SETTINGS,
+        )  # fmt: skip
+    with pytest.raises(ValueError, match="domain_hmm"):
+        TransferSettings(domain_hmm="target")
+
+
 def test_experiment_resumes_and_cli(run, data_dir, capsys):
     out, _ = run
     n_lines = len((out / RESULTS_FILE).read_text().splitlines())

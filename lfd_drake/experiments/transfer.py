@@ -50,11 +50,20 @@ Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
      target-domain features is trained with an MSE loss to reproduce the source
      Encoder's latents of the same frames of the **limited** training demos
      (:class:`~lfd_drake.learning.domain.DomainAdaptedEncoder`, lowest validation
-     MSE kept), and the source goal HMM classifies its latents. "Without
+     MSE kept). Its latents are classified by a goal HMM chosen by
+     ``domain_hmm`` (``--domain-hmm``): ``source`` (default) - the source goal
+     HMM unchanged, terminal states and success threshold included (thesis 8.3:
+     "the rest of the model is reused"); ``refit`` - a goal HMM (and threshold)
+     fitted on the adapted latents of the limited target-domain training demos,
+     with the HMM seed of the other arms. "Without
      transfer" is the thesis model trained from scratch on the target-domain
      features of the limited demos (``scratch:rgb``). The limit counts the
      target-domain training demos; the source domain keeps its full training
      split (the premise of 8.3: demos were recorded with the source sensor).
+     Domain records also hold ``source_accuracy`` (the source model and HMM on
+     the source-domain test demos), the held-out latent MSE of the adapted and
+     of an untrained encoder, and ``domain_settings`` (``hmm`` variant and
+     ``version`` of the adaptation code, checked on resume like ``settings``).
 
 4. Accuracy on the target's test positives + near-misses (normal threshold; the
    optimal one is stored too).
@@ -106,6 +115,7 @@ from lfd_drake.experiments.monitoring import (
     _append_line,
     _derived_seed,
     _fit_representation,
+    _goal_hmm,
     _grid,
     _json_safe,
     _make_rep,
@@ -135,6 +145,7 @@ from lfd_drake.learning.transfer import (
 )
 
 __all__ = [
+    "DOMAIN_HMMS",
     "SETTINGS",
     "TransferJob",
     "TransferSettings",
@@ -173,6 +184,14 @@ DOMAIN_FEATURES = "rgb"
 RECORD_VERSION = 1
 #: Stream of (seed, target) that orders the training positives for the limits.
 _LIMIT_STREAM = 4
+#: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
+#: adapted latents of the limited target-domain training demos.
+DOMAIN_HMMS: tuple[str, ...] = ("source", "refit")
+#: Version of the domain adaptation (stored in domain records' ``domain_settings``;
+#: a re-run refuses records of another version). 1: target std floored at 1e-8 x
+#: max, weight decay 1e-5 (records of that code lack ``domain_settings``); 2: std
+#: floored at its median, weight decay 1e-2 (DomainAdaptedEncoder's defaults).
+DOMAIN_VERSION = 2
 
 
 # --------------------------------------------------------------------------- settings
@@ -193,10 +212,18 @@ class TransferSettings:
     only_agreeing: bool = False
     #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2).
     lr_scale: float = FINE_TUNE_LR_SCALE
+    #: Goal HMM of the domain arm (one of :data:`DOMAIN_HMMS`). Not in
+    #: :meth:`to_dict` (so the other arms' records stay valid); stored in the
+    #: domain records' ``domain_settings`` instead.
+    domain_hmm: str = "source"
 
     def __post_init__(self) -> None:
         if not self.lr_scale > 0:
             raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
+        if self.domain_hmm not in DOMAIN_HMMS:
+            raise ValueError(
+                f"domain_hmm must be one of {DOMAIN_HMMS}, got {self.domain_hmm!r}"
+            )
         self.monitoring()  # validates the rest
 
     def monitoring(self) -> MonitoringSettings:
@@ -212,9 +239,14 @@ class TransferSettings:
 
     def to_dict(self) -> dict[str, Any]:
         d = dc.asdict(self)
+        del d["domain_hmm"]
         d["split"] = self.monitoring().to_dict()["split"]
         d["record_version"] = RECORD_VERSION
         return d
+
+    def domain_dict(self) -> dict[str, Any]:
+        """The domain arm's own settings (its records' ``domain_settings``)."""
+        return {"hmm": self.domain_hmm, "version": DOMAIN_VERSION}
 
 
 @dc.dataclass(frozen=True, order=True)
@@ -303,6 +335,7 @@ def _evaluate(rep: Any, hmm: Any, test: Sequence[Any], nm: Sequence[Any]) -> dic
         "positive_accuracy": float(np.mean(pos_ok)),
         "near_miss_accuracy": float(np.mean(nm_ok)) if nm_ok else None,
         "n_states": int(hmm.n_states_),
+        "threshold": float(hmm.threshold_),
     }
 
 
@@ -450,6 +483,12 @@ def run_transfer_job(
                 shared["source_seconds"] = time.perf_counter() - t0
                 src_val = [source.positives[i] for i in split["val"]]
                 src_test = [source.positives[i] for i in split["test"]]
+                src_nm = [source.near_misses[i] for i in split["near_miss"]]
+                # The source model and HMM in their own domain: the ceiling.
+                src_ev = _evaluate(source_model, source_hmm, src_test, src_nm)
+                shared["source_accuracy"] = src_ev["accuracy"]
+                shared["source_optimal_accuracy"] = src_ev["optimal_accuracy"]
+                shared["domain_settings"] = settings.domain_dict()
             for limit in job.limits:
                 t0 = time.perf_counter()
                 idx = _limited_indices(split, limit)
@@ -465,7 +504,14 @@ def run_transfer_job(
                         model_seed,
                         settings,
                     )
-                    hmm = source_hmm
+                    if settings.domain_hmm == "refit":
+                        t1 = time.perf_counter()
+                        hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
+                            rep.transform_demos(tgt_train)
+                        )
+                        extra["hmm_seconds"] = time.perf_counter() - t1
+                    else:
+                        hmm = source_hmm
                 else:
                     rep = _make_rep("ours", target.mode, model_seed, ms)
                     if job.arm == "skill":
@@ -796,6 +842,7 @@ def run_transfer(
     val_hmm_restarts: int | None = None,
     lr_scale: float = FINE_TUNE_LR_SCALE,
     domain_features: str = DOMAIN_FEATURES,
+    domain_hmm: str = "source",
     only_agreeing: bool = False,
     test: str = "welch",
     alpha: float = 0.05,
@@ -814,6 +861,8 @@ def run_transfer(
     limits (``"all,10,5,2"``). ``modes``: keep only tasks of these modes.
     ``domain_features``: the target domain of ``domain`` (a side-car kind of
     ``lfd-drake dataset features``; sets without it are left out).
+    ``domain_hmm``: the domain arm's goal HMM, ``source`` or ``refit`` (see the
+    module docstring).
     ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
     ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
     :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them.
@@ -853,6 +902,7 @@ def run_transfer(
         val_hmm_restarts=val_hmm_restarts,
         only_agreeing=bool(only_agreeing),
         lr_scale=float(lr_scale),
+        domain_hmm=str(domain_hmm),
     )
     if isinstance(sets, str):
         sets = [s for s in sets.split(",") if s.strip()]
@@ -913,6 +963,7 @@ def run_transfer(
     out_dir.mkdir(parents=True, exist_ok=True)
     results_path = out_dir / RESULTS_FILE
     settings_dict = _json_safe(settings.to_dict())
+    domain_dict = _json_safe(settings.domain_dict())
     failed: list[dict[str, Any]] = []
     computed = 0
     summaries: dict[str, dict[str, Any]] = {}
@@ -935,18 +986,29 @@ def run_transfer(
             key = _rec_key(r)
             if key not in wanted:
                 continue
-            _, tgt, src, feats = wanted[key]
+            arm, tgt, src, feats = wanted[key]
             fp = data[feats][tgt].fingerprint
             sfp = by_name[src].fingerprint if src else None
+            # Domain records also depend on the domain arm's own settings (records
+            # of the first adaptation code have none).
+            dom_ok = arm != "domain" or r.get("domain_settings") == domain_dict
             if (
                 r.get("settings") != settings_dict
+                or not dom_ok
                 or r.get("data_fingerprint") != fp
                 or r.get("source_fingerprint") != sfp
             ):
-                what = "data" if r.get("settings") == settings_dict else "settings"
+                what = (
+                    "data"
+                    if r.get("settings") == settings_dict and dom_ok
+                    else "settings"
+                )
+                stored, now = r.get("settings"), settings_dict
+                if not dom_ok:
+                    stored, now = r.get("domain_settings"), domain_dict
                 raise ValueError(
                     f"{results_path} holds {key} computed with other {what} "
-                    f"(stored {r.get('settings')}; now {settings_dict}); pass force "
+                    f"(stored {stored}; now {now}); pass force "
                     "(--force) to recompute or use another output directory"
                 )
             done.add(key)
@@ -1033,6 +1095,8 @@ def run_transfer(
             )
             summary["features"] = domain_features if s == "domain" else None
             summary["settings"] = settings_dict
+            if s == "domain":
+                summary["domain_settings"] = domain_dict
             summary["data_dir"] = str(data_dir)
             files = {"results": RESULTS_FILE, "table": f"table_{s}.txt"}
             if plots:
@@ -1096,6 +1160,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             val_hmm_restarts=args.val_hmm_restarts,
             lr_scale=args.lr_scale,
             domain_features=args.domain_features,
+            domain_hmm=args.domain_hmm,
             only_agreeing=args.only_agreeing,
             test=args.test,
             alpha=args.alpha,
@@ -1175,6 +1240,14 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         default=DOMAIN_FEATURES,
         help="target domain of --setting domain: a kind of `lfd-drake dataset "
         "features` (default %(default)s)",
+    )
+    p.add_argument(
+        "--domain-hmm",
+        default="source",
+        choices=DOMAIN_HMMS,
+        help="goal HMM of --setting domain: the source model's, unchanged "
+        "(source), or one refit on the adapted latents of the limited target "
+        "training demos (refit); default %(default)s",
     )
     p.add_argument(
         "--test",

@@ -13,7 +13,9 @@ unsegmented colour image) recorded for the same demonstrations, frame by frame:
    encoder's latent of the *same* frame (the source model is frozen);
 4. reuse the rest: the source model's Decoder / NSP and, above all, the goal HMM
    fitted on the source latents; target executions are encoded with the new encoder
-   and fed to that HMM unchanged.
+   and fed to that HMM unchanged (``lfd-drake experiment transfer --setting domain
+   --domain-hmm refit`` instead refits the HMM on the adapted latents of the
+   target training demos).
 
 API (for ``lfd_drake.experiments.transfer --setting domain`` and anyone else)::
 
