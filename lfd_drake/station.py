@@ -172,17 +172,26 @@ class DepthNoise(LeafSystem):
     def apply(self, clean: np.ndarray) -> np.ndarray:
         """The noisy version of a clean (H, W) depth image [m], as float32."""
         c = self._config
-        key = zlib.crc32(np.ascontiguousarray(clean, dtype=np.float32).tobytes())
+        clean = np.ascontiguousarray(clean, dtype=np.float32)
+        key = zlib.crc32(clean)
         rng = np.random.default_rng([self._seed, key])
-        z = np.asarray(clean, dtype=np.float64)
-        finite = np.isfinite(z)
-        z0 = np.where(finite, z, 0.0)
-        sigma = c.sigma_base + c.sigma_quadratic * np.square(z0 - 0.4)
-        noisy = np.where(finite, z0 + rng.standard_normal(z.shape) * sigma, z)
+        finite = np.isfinite(clean)
+        z = clean.astype(np.float64)
+        np.copyto(z, 0.0, where=~finite)
+        # sigma_base + sigma_quadratic (z - 0.4)^2, in place (float64).
+        sigma = np.subtract(z, 0.4)
+        np.square(sigma, out=sigma)
+        sigma *= c.sigma_quadratic
+        sigma += c.sigma_base
+        noisy64 = rng.standard_normal(z.shape)
+        noisy64 *= sigma
+        noisy64 += z
+        noisy = noisy64.astype(np.float32)
+        np.copyto(noisy, clean, where=~finite)
         noisy[rng.random(z.shape) < c.dropout] = np.nan
         noisy[finite & (z < c.min_range)] = np.nan
         noisy[finite & (z > c.max_range)] = np.inf
-        return noisy.astype(np.float32)
+        return noisy
 
     def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
         clean = self._depth_input.Eval(context).data[:, :, 0]

@@ -13,6 +13,7 @@ from lfd_drake.learning.dmp import (
     default_n_bases,
     demo_params,
     quat_angle,
+    quat_error,
     quat_exp,
     quat_mul,
 )
@@ -161,6 +162,48 @@ def test_quaternion_dmp_unit_norm_and_reproduction() -> None:
     qf[::3] *= -1.0
     Q4, _, _ = QuaternionDmp(20).fit(t, qf).rollout(t=t)
     assert np.degrees(quat_angle(Q4, Q)).max() < 1e-6
+
+
+def _array_quaternion_rollout(dmp: QuaternionDmp, t: np.ndarray, W: np.ndarray, g):
+    """The rollout loop on (4,) arrays with quat_error / quat_exp / quat_mul (how
+    QuaternionDmp.rollout computed it before its loop moved to Python floats)."""
+    a, b, tau, m = dmp.alpha, dmp.beta, dmp.tau_, dmp.substeps
+    rel = t - t[0]
+    q = dmp.q0_ / np.linalg.norm(dmp.q0_)
+    g = g / np.linalg.norm(g)
+    frac = np.arange(m) / m
+    sub_t = rel[:-1, None] + np.diff(rel)[:, None] * frac[None, :]
+    all_t = np.append(sub_t.ravel(), rel[-1])
+    F_all = dmp.basis.features(dmp.basis.phase(all_t, tau)) @ W
+    F, f_end, n = F_all[:-1].reshape(len(t) - 1, m, 3), F_all[-1], len(t)
+    Q, Om, Omd, eta = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.zeros(3)
+    for k in range(n):
+        Q[k], Om[k] = q, eta / tau
+        f = F[k, 0] if k < n - 1 else f_end
+        Omd[k] = (a * (b * quat_error(g, q) - eta) + f) / tau / tau
+        if k == n - 1:
+            break
+        h = (rel[k + 1] - rel[k]) / m
+        for jj in range(m):
+            eta = eta + h * ((a * (b * quat_error(g, q) - eta) + F[k, jj]) / tau)
+            q = quat_mul(quat_exp(h / (2.0 * tau) * eta), q)
+            q = q / np.linalg.norm(q)
+    return Q, Om, Omd
+
+
+def test_quaternion_rollout_equals_the_array_formulas_bit_for_bit() -> None:
+    t, q = orientation_demo()
+    dmp = QuaternionDmp(12).fit(t, q)
+    rng = np.random.default_rng(3)
+    for W, g in [
+        (dmp.get_params(), dmp.goal_),
+        (dmp.get_params() + rng.normal(0, 40, (12, 3)), -dmp.goal_),
+        (np.zeros((12, 3)), dmp.q0_),  # at rest on the goal: zero error
+    ]:
+        got = dmp.rollout(t=t, weights=W, goal=g)
+        want = _array_quaternion_rollout(dmp, t, W, g)
+        for x, y in zip(got, want, strict=True):
+            np.testing.assert_array_equal(x, y)
 
 
 def test_pose_dmp_parametrisations() -> None:

@@ -174,3 +174,33 @@ def test_shipped_pcae_weights_load_and_check_their_architecture(tmp_path):
 def test_missing_pcae_weights_name_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"nothing\.npz.*pretrain-pcae"):
         LoadPcae(tmp_path / "nothing.npz")
+
+
+def test_windowed_dilation_equals_the_whole_image_dilation():
+    """The segmenter dilates on bounding-box windows padded by 2 pixels; inside
+    the box (and, for a mask empty outside it, everywhere) that is the whole
+    image's 2-iteration dilation."""
+    from scipy import ndimage
+
+    from lfd_drake.perception.systems import _window
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        mask = np.zeros((60, 80), bool)
+        r, c = rng.integers(0, 55), rng.integers(0, 75)
+        mask[r : r + rng.integers(1, 6), c : c + rng.integers(1, 6)] = True
+        other = rng.random(mask.shape) < 0.05  # set outside the box too
+        full = ndimage.binary_dilation(mask, iterations=2)
+        win = _window(mask, pad=2)
+        part = np.zeros_like(mask)
+        part[win] = ndimage.binary_dilation(mask[win], iterations=2)
+        np.testing.assert_array_equal(part, full)
+        both = mask | other
+        box = _window(mask, pad=0)
+        np.testing.assert_array_equal(
+            ndimage.binary_dilation(both[win], iterations=2)[
+                box[0].start - win[0].start : box[0].stop - win[0].start,
+                box[1].start - win[1].start : box[1].stop - win[1].start,
+            ],
+            ndimage.binary_dilation(both, iterations=2)[box],
+        )

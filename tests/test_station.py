@@ -246,6 +246,32 @@ def test_depth_noise_is_seeded_and_kinect_like(box1_scenario):
     assert 0 < np.isnan(a).mean() < 0.05
 
 
+def test_depth_noise_equals_its_formula(box1_scenario):
+    """The in-place computation is the documented model, number for number."""
+    import zlib
+
+    from lfd_drake.station import DepthNoise
+
+    c = box1_scenario.depth_noise
+    rng = np.random.default_rng(0)
+    clean = rng.uniform(0.3, 4.5, (48, 64)).astype(np.float32)
+    clean[::7, ::5] = np.inf
+    clean[3, :9] = np.nan
+    got = DepthNoise(c, 64, 48, seed=5).apply(clean)
+    draws = np.random.default_rng([5, zlib.crc32(clean.tobytes())])
+    z = clean.astype(np.float64)
+    finite = np.isfinite(z)
+    z0 = np.where(finite, z, 0.0)
+    sigma = c.sigma_base + c.sigma_quadratic * np.square(z0 - 0.4)
+    want = np.where(finite, z0 + draws.standard_normal(z.shape) * sigma, z)
+    want[draws.random(z.shape) < c.dropout] = np.nan
+    want[finite & (z < c.min_range)] = np.nan
+    want[finite & (z > c.max_range)] = np.inf
+    np.testing.assert_array_equal(got, want.astype(np.float32))
+    assert np.isnan(got[clean < c.min_range]).all()
+    assert np.isinf(got[(clean > c.max_range) & np.isfinite(clean)]).all()
+
+
 def test_recorded_run_exports_an_html_replay(box1_runner, tmp_path):
     from pydrake.geometry import StartMeshcat
 

@@ -39,6 +39,7 @@ reproduces that (parameters ``(n_bases, 7)``).
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -520,24 +521,7 @@ class QuaternionDmp:
         F = F_all[:-1].reshape(n - 1, m, 3)
         f_end = F_all[-1]
 
-        def etad(q_: np.ndarray, eta_: np.ndarray, f: np.ndarray) -> np.ndarray:
-            return (a * (b * quat_error(g, q_) - eta_) + f) / tau
-
-        Q = np.empty((n, 4))
-        Om = np.empty((n, 3))
-        Omd = np.empty((n, 3))
-        eta = np.zeros(3)
-        for k in range(n):
-            Q[k] = q
-            Om[k] = eta / tau
-            Omd[k] = etad(q, eta, F[k, 0] if k < n - 1 else f_end) / tau
-            if k == n - 1:
-                break
-            h = (rel[k + 1] - rel[k]) / m
-            for jj in range(m):
-                eta = eta + h * etad(q, eta, F[k, jj])
-                q = quat_mul(quat_exp(h / (2.0 * tau) * eta), q)
-                q = q / np.linalg.norm(q)
+        Q, Om, Omd = _integrate_quaternion(q, g, F, f_end, rel, a, b, tau, m)
         return Q, Om, Omd
 
     def times(
@@ -545,6 +529,77 @@ class QuaternionDmp:
     ) -> np.ndarray:
         """Relative sample times :meth:`rollout` uses for ``dt`` / ``T`` / ``tau``."""
         return _output_times(None, dt, T, tau, self.tau_, self.dt_)[0]
+
+
+def _integrate_quaternion(q, g, F, f_end, rel, a, b, tau, m):
+    """The semi-implicit Euler loop of :meth:`QuaternionDmp.rollout` on Python
+    floats: the same operations in the same order as :func:`quat_error`,
+    :func:`quat_exp` and :func:`quat_mul` on arrays (so the same numbers, bit for
+    bit; ``tests/test_dmp.py`` checks it against them), without numpy's
+    per-call overhead on 4-vectors, which was most of a rollout's DMP time. The
+    transcendental functions and the renormalising norm stay numpy's."""
+    sin, cos, atan2, sqrt = np.sin, np.cos, np.arctan2, math.sqrt
+    gw, gx, gy, gz = (float(v) for v in g)
+    a, b, tau = float(a), float(b), float(tau)
+    n = rel.size
+    Fl = F.tolist()
+    f_end = [float(v) for v in f_end]
+    rel = [float(v) for v in rel]
+    qa = np.asarray(q, dtype=float)
+    qw, qx, qy, qz = (float(v) for v in qa)
+
+    def etad(qw, qx, qy, qz, e0, e1, e2, f):
+        # d = goal * conj(q)
+        pw, px, py, pz = qw, -qx, -qy, -qz
+        dw = gw * pw - gx * px - gy * py - gz * pz
+        dx = gw * px + gx * pw + gy * pz - gz * py
+        dy = gw * py - gx * pz + gy * pw + gz * px
+        dz = gw * pz + gx * py - gy * px + gz * pw
+        if dw < 0.0:
+            dw, dx, dy, dz = -dw, -dx, -dy, -dz
+        nv = sqrt(dx * dx + dy * dy + dz * dz)
+        scale = float(atan2(nv, dw)) / nv if nv > 1e-12 else 1.0
+        r0, r1, r2 = 2.0 * (scale * dx), 2.0 * (scale * dy), 2.0 * (scale * dz)
+        return (
+            (a * (b * r0 - e0) + f[0]) / tau,
+            (a * (b * r1 - e1) + f[1]) / tau,
+            (a * (b * r2 - e2) + f[2]) / tau,
+        )
+
+    Q = np.empty((n, 4))
+    Om = np.empty((n, 3))
+    Omd = np.empty((n, 3))
+    e0 = e1 = e2 = 0.0
+    for k in range(n):
+        Q[k] = (qw, qx, qy, qz)
+        Om[k] = (e0 / tau, e1 / tau, e2 / tau)
+        d = etad(qw, qx, qy, qz, e0, e1, e2, Fl[k][0] if k < n - 1 else f_end)
+        Omd[k] = (d[0] / tau, d[1] / tau, d[2] / tau)
+        if k == n - 1:
+            break
+        h = (rel[k + 1] - rel[k]) / m
+        c = h / (2.0 * tau)
+        Fk = Fl[k]
+        for jj in range(m):
+            d = etad(qw, qx, qy, qz, e0, e1, e2, Fk[jj])
+            e0, e1, e2 = e0 + h * d[0], e1 + h * d[1], e2 + h * d[2]
+            # p = exp(c * eta) = (cos|r|, sinc(|r|) r)
+            r0, r1, r2 = c * e0, c * e1, c * e2
+            nr = sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            sinc = float(sin(nr)) / nr if nr > 1e-12 else 1.0 - nr**2 / 6
+            pw, px, py, pz = float(cos(nr)), sinc * r0, sinc * r1, sinc * r2
+            # q = p * q, renormalised
+            qa = np.array(
+                [
+                    pw * qw - px * qx - py * qy - pz * qz,
+                    pw * qx + px * qw + py * qz - pz * qy,
+                    pw * qy - px * qz + py * qw + pz * qx,
+                    pw * qz + px * qy - py * qx + pz * qw,
+                ]
+            )
+            qa = qa / np.linalg.norm(qa)
+            qw, qx, qy, qz = qa.tolist()
+    return Q, Om, Omd
 
 
 # --------------------------------------------------------------------------- pose

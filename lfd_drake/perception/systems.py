@@ -122,6 +122,18 @@ def _camera_rays(config: CameraConfig, stride: int) -> np.ndarray:
     return np.stack([x, y, np.ones_like(x)], axis=-1)
 
 
+def _window(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
+    """The bounding box of a non-empty 2-D ``mask``, grown by ``pad`` pixels and
+    clipped to the image."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (
+        slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+        slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
+    )
+
+
 def _point_cloud(points: np.ndarray) -> PointCloud:
     cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
     if len(points):
@@ -160,6 +172,7 @@ class ObjectSegmenter(LeafSystem):
         self._stride = stride
         self._rays = _camera_rays(camera_config, stride).reshape(-1, 3)
         self._rays = self._rays.astype(np.float32)
+        self._height_key, self._height = None, None
         self._shape = (
             len(range(0, camera_config.height, stride)),
             len(range(0, camera_config.width, stride)),
@@ -213,15 +226,23 @@ class ObjectSegmenter(LeafSystem):
         s = self._stride
         c = self._config
         z = np.asarray(depth, dtype=np.float32)[::s, ::s].reshape(-1)
-        lab = np.asarray(labels)[::s, ::s].reshape(-1)
-        valid = np.isfinite(z) & (z > 0)
+        finite = np.isfinite(z)
+        valid = finite & (z > 0)
+        robot = np.zeros(z.shape, bool)
         if len(self._robot_labels):
-            valid &= ~self._robot_lut[lab.astype(np.uint16)]
+            lab = np.asarray(labels)[::s, ::s].reshape(-1)
+            # int16 -> uint16 by reinterpretation (the values astype gives).
+            if lab.dtype == np.int16:
+                lab = lab.view(np.uint16)
+            else:
+                lab = lab.astype(np.uint16)
+            robot = self._robot_lut[lab]
+            valid &= ~robot
+            robot &= finite
         idx = np.flatnonzero(valid)
         X = X_WC.GetAsMatrix4().astype(np.float32)
-        rays = self._rays[idx]
         # Height first (one dot product a point): most pixels are table.
-        z_W = (rays @ X[2, :3]) * z[idx] + X[2, 3]
+        z_W = self._height_rays(X)[idx] * z[idx] + X[2, 3]
         above = z_W > c.table_height + c.table_tolerance
         idx = idx[above]
         p_W = ((self._rays[idx] * z[idx, None]) @ X[:3, :3].T + X[:3, 3]).astype(
@@ -229,9 +250,6 @@ class ObjectSegmenter(LeafSystem):
         )
         mask = np.zeros(z.shape, bool)
         points = np.zeros((0, 3))
-        robot = np.zeros(z.shape, bool)
-        if len(self._robot_labels):
-            robot = self._robot_lut[lab.astype(np.uint16)] & np.isfinite(z)
         if len(p_W) >= c.min_object_points:
             chosen = self._cluster(p_W, idx, robot)
             if chosen is not None:
@@ -241,6 +259,16 @@ class ObjectSegmenter(LeafSystem):
             points = np.zeros((0, 3))
             mask[:] = False
         return {"points": points, "mask": mask.reshape(self._shape)}
+
+    def _height_rays(self, X: np.ndarray) -> np.ndarray:
+        """``rays @ X[2, :3]`` for every sampled pixel: a point's world height is
+        this times its depth plus ``X[2, 3]``. Kept for the last camera pose (a
+        fixed camera pays for it once)."""
+        key = X[2, :3].tobytes()
+        if self._height_key != key:
+            self._height_key = key
+            self._height = self._rays @ X[2, :3]
+        return self._height
 
     def _cluster(self, p_W: np.ndarray, idx: np.ndarray, robot: np.ndarray):
         """Indices into ``p_W`` of the object: workspace crop, table removal,
@@ -285,13 +313,23 @@ class ObjectSegmenter(LeafSystem):
             for i, m in enumerate(members):
                 ids[idx[m]] = i
             ids = ids.reshape(self._shape)
-            grown = ndimage.binary_dilation(np.isin(ids, sorted(chosen)), iterations=2)
-            arm, _ = ndimage.label(robot.reshape(self._shape))
+            robot = robot.reshape(self._shape)
+            chosen_px = np.isin(ids, sorted(chosen))
+            # The dilations (2 iterations of the 3x3 cross) run on windows: the
+            # chosen clusters' bounding box for the pixels that touch them, all
+            # clusters' for the pieces; each padded by 2 pixels so that inside
+            # it they equal the dilations of the whole image.
+            win = _window(chosen_px, pad=2)
+            grown = np.zeros_like(chosen_px)
+            grown[win] = ndimage.binary_dilation(chosen_px[win], iterations=2)
+            arm, _ = ndimage.label(robot)
             touching = np.unique(arm[grown & (arm > 0)])
-            region = np.isin(ids, sorted(chosen)) | np.isin(arm, touching[touching > 0])
+            win = _window(ids >= 0, pad=2)
+            region = chosen_px[win] | np.isin(arm[win], touching[touching > 0])
             region = ndimage.binary_dilation(region, iterations=2)
             centre = p_W[np.concatenate([members[i] for i in chosen]), :2].mean(axis=0)
-            for i in np.unique(ids[region & (ids >= 0)]):
+            ids_w = ids[win]
+            for i in np.unique(ids_w[region & (ids_w >= 0)]):
                 if np.linalg.norm(centroids[i] - centre) <= c.max_object_extent:
                     chosen.add(int(i))
         return np.concatenate([members[i] for i in sorted(chosen)])
