@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -191,6 +192,7 @@ def bench_main(args) -> int:
             "method": args.method,
             "duration": args.duration,
             "settle": args.settle,
+            "scenario": args.scenario,
         }
         if args.demos is not None:
             spec_options["demos"] = args.demos
@@ -295,12 +297,15 @@ def MakeBenchRolloutSpec(
     duration: float | None = None,
     settle: float = 1.5,
     seed: int = 0,
+    scenario: str | Path | None = None,
 ) -> tuple[object, dict]:
     """The :class:`~lfd_drake.rl.RolloutSpec` the rollout benchmark runs: box1
     open, continuous, the goal model ``method`` trained for ``epochs`` on
     ``demos`` positives (:func:`_bench_positives`), a DMP (20 bases) fitted to
-    their actions, lasting ``duration`` seconds (default: the demos' mean).
-    The goal model's quality does not matter for speed; its architecture does."""
+    their actions, lasting ``duration`` seconds (default: the demos' mean), in
+    the station of ``scenario`` (default ``diagrams/box1.scenario.yaml``; e.g.
+    ``box1_fast.scenario.yaml`` for its 320x240 camera). The goal model's
+    quality does not matter for speed; its architecture does."""
     import dataclasses as dc
 
     from lfd_drake import rl
@@ -318,8 +323,9 @@ def MakeBenchRolloutSpec(
     model = rl.FitActionModel(action_demos, "continuous", "open")
     if duration is not None:
         model = dc.replace(model, duration=float(duration))
+    scenario = Path(scenario or DIAGRAMS_DIR / "box1.scenario.yaml")
     spec = rl.RolloutSpec.FromFile(
-        DIAGRAMS_DIR / "box1.scenario.yaml",
+        scenario,
         "cameras: {camera: {rgb: false}}",
         "box1",
         "open",
@@ -330,7 +336,14 @@ def MakeBenchRolloutSpec(
         settle=float(settle),
         record_period=None,
     )
-    return spec, {"data": where, "method": method, "duration": model.duration}
+    camera = LoadScenario(data=spec.scenario_yaml).cameras["camera"]
+    return spec, {
+        "data": where,
+        "method": method,
+        "duration": model.duration,
+        "scenario": str(scenario),
+        "camera": f"{camera.width}x{camera.height}",
+    }
 
 
 def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:

@@ -115,8 +115,14 @@ def _default_plant_config() -> MultibodyPlantConfig:
 
 @dc.dataclass
 class Scenario:
-    """Everything :func:`lfd_drake.station.MakeStation` needs to build a station."""
+    """Everything :func:`lfd_drake.station.MakeStation` needs to build a station.
 
+    ``base``: another scenario file (relative to this one) whose values this file
+    starts from and overrides field by field, e.g. a camera at another resolution
+    over ``box1.scenario.yaml``. Resolved by :func:`LoadScenario`; empty after.
+    """
+
+    base: str = ""
     random_seed: int = 0
     plant_config: MultibodyPlantConfig = dc.field(default_factory=_default_plant_config)
     directives: list[ModelDirective] = dc.field(default_factory=list)
@@ -214,14 +220,7 @@ def LoadScenario(
     if filename is not None:
         path = Path(filename)
         where = str(path)
-        if not path.exists():
-            raise ScenarioError(f"{path}: scenario file not found")
-        try:
-            scenario = yaml_load_typed(
-                schema=Scenario, filename=str(path), defaults=scenario
-            )
-        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-            raise ScenarioError(f"{path}: {e}") from e
+        scenario = _load_file(path, scenario, ())
     if data is not None:
         where = f"{where} + <data>" if filename is not None else "<data>"
         try:
@@ -229,6 +228,35 @@ def LoadScenario(
         except (RuntimeError, ValueError, TypeError, AssertionError) as e:
             raise ScenarioError(f"<data>: {e}") from e
     return ValidateScenario(scenario, where)
+
+
+def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenario:
+    """``path`` over ``defaults``, after its ``base`` chain (resolved, then
+    cleared)."""
+    from pydrake.common.yaml import yaml_load
+
+    if not path.exists():
+        raise ScenarioError(f"{path}: scenario file not found")
+    if path.resolve() in seen:
+        chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
+        raise ScenarioError(f"{path}: base: the scenario files form a cycle ({chain})")
+    try:
+        base = (yaml_load(filename=str(path)) or {}).get("base", "")
+        if base:
+            if not (path.parent / base).exists():
+                raise ScenarioError(
+                    f"{path}: base: {path.parent / base}: scenario file not found"
+                )
+            defaults = _load_file(path.parent / base, defaults, (*seen, path.resolve()))
+        scenario = yaml_load_typed(
+            schema=Scenario, filename=str(path), defaults=defaults
+        )
+    except ScenarioError:
+        raise
+    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+        raise ScenarioError(f"{path}: {e}") from e
+    scenario.base = ""
+    return scenario
 
 
 def DumpScenario(scenario: Scenario) -> str:

@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+from lfd_drake import DIAGRAMS_DIR
+
 pytestmark = pytest.mark.slow
 
 
@@ -63,8 +65,10 @@ def test_bench_rollouts_json(tiny_data):
         demos=2,
         duration=0.8,
         settle=0.2,
+        scenario=DIAGRAMS_DIR / "box1_fast.scenario.yaml",
     )
     json.dumps(res)  # JSON-able
+    assert res["camera"] == "320x240" and "box1_fast" in res["scenario"]
     assert str(tiny_data) in res["data"] and "first 2 positives" in res["data"]
     assert set(res["rollouts_per_minute"]) == set(res["speedup"]) == {"1", "2"}
     assert res["speedup"]["1"] == 1.0

@@ -315,6 +315,26 @@ def test_scenario_errors_name_the_file_and_field(tmp_path):
         LoadScenario(filename=tmp_path / "missing.yaml")
 
 
+def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
+    from lfd_drake.scenario import DumpScenario
+
+    fast = LoadScenario(filename=DIAGRAMS_DIR / "box1_fast.scenario.yaml")
+    full = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    camera = fast.cameras["camera"]
+    assert (camera.width, camera.height) == (320, 240)
+    assert camera.fps == full.cameras["camera"].fps  # kept from the base
+    assert fast.base == ""  # resolved
+    camera.width, camera.height = 640, 480
+    assert DumpScenario(fast) == DumpScenario(full)
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ScenarioError, match="cycle"):
+        LoadScenario(filename=tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("base: nowhere.yaml\nrandom_seed: 3\n")
+    with pytest.raises(ScenarioError, match=r"c\.yaml: base: .*nowhere\.yaml"):
+        LoadScenario(filename=tmp_path / "c.yaml")
+
+
 def test_scenario_layers_file_then_data():
     scenario = LoadScenario(
         filename=DIAGRAMS_DIR / "box1.scenario.yaml",
