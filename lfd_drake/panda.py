@@ -123,7 +123,7 @@ def _disabled_pairs(srdf: Path) -> list[tuple[str, str]]:
     ]
 
 
-def _convert(src: Path, dst: Path) -> None:
+def _convert(src: Path, dst: Path, max_faces: int = VISUAL_MAX_FACES) -> None:
     (dst / "meshes").mkdir(parents=True)
     tree = ET.parse(src / "urdf/panda.urdf")
     robot = tree.getroot()
@@ -141,7 +141,7 @@ def _convert(src: Path, dst: Path) -> None:
                 stem = Path(rel).stem
                 out_name = f"meshes/{stem}_{role}.obj"
                 if out_name not in converted:
-                    limit = VISUAL_MAX_FACES if role == "visual" else None
+                    limit = max_faces if role == "visual" else None
                     _export_obj(src / rel, dst / out_name, limit)
                     converted[out_name] = rel
                 mesh.set("filename", out_name)
@@ -194,21 +194,29 @@ def _convert(src: Path, dst: Path) -> None:
     shutil.copy(src / "LICENSE", dst / "LICENSE")
 
 
-def ensure_panda_model(cache_dir: Path | None = None) -> Path:
+def ensure_panda_model(
+    cache_dir: Path | None = None, max_faces: int = VISUAL_MAX_FACES
+) -> Path:
     """Converts the Panda once and returns the package directory holding it.
 
     The directory holds ``package.xml`` (package ``lfd_drake_panda``),
-    ``panda_arm_hand.urdf`` and ``meshes/``. Later calls return at once.
+    ``panda_arm_hand.urdf`` and ``meshes/``; its visual meshes have at most
+    ``max_faces`` triangles each (one cached copy per value). Later calls return
+    at once.
     """
+    max_faces = int(max_faces)
+    if max_faces < 100:
+        raise ValueError(f"max_faces: at least 100 triangles a mesh, got {max_faces}")
     src = example_robot_data_panda_dir()
     base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    dst = base / f"panda_{_source_key(src)}"
+    suffix = "" if max_faces == VISUAL_MAX_FACES else f"_faces{max_faces}"
+    dst = base / f"panda_{_source_key(src)}{suffix}"
     if (dst / PANDA_URDF).exists():
         return dst
     base.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".panda_tmp_", dir=base))
     try:
-        _convert(src, tmp / "pkg")
+        _convert(src, tmp / "pkg", max_faces)
         try:
             os.replace(tmp / "pkg", dst)
         except OSError:

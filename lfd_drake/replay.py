@@ -148,7 +148,7 @@ def _make_plant(scenario: Scenario, builder: DiagramBuilder | None = None):
         builder, scenario.plant_config.time_step
     )
     parser = Parser(plant)
-    ConfigurePackageMap(parser)
+    ConfigurePackageMap(parser, scenario)
     ProcessModelDirectives(
         ModelDirectives(directives=scenario.directives), plant, parser
     )

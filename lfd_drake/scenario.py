@@ -26,7 +26,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
-from lfd_drake.panda import HOME_Q
+from lfd_drake.panda import HOME_Q, VISUAL_MAX_FACES
 
 
 class ScenarioError(ValueError):
@@ -72,6 +72,10 @@ class RobotConfig:
     home_q: list[float] = dc.field(default_factory=lambda: list(HOME_Q))
     #: Finger opening width [m] at start (0 = closed).
     initial_gripper_width: float = 0.0
+    #: Triangles per visual mesh of the converted Panda, which the camera renders
+    #: every frame (software rendering here: fewer is faster; 1000 moves the
+    #: PCAE features by what another depth-noise draw does, README "Speed").
+    visual_max_faces: int = VISUAL_MAX_FACES
 
 
 @dc.dataclass

@@ -40,6 +40,7 @@ depth image carries the scenario's noise model, ``depth_image_clean`` does not.
 
 from __future__ import annotations
 
+import os
 import zlib
 
 import numpy as np
@@ -79,20 +80,32 @@ from pydrake.systems.sensors import (
 from pydrake.visualization import ApplyVisualizationConfig
 
 from lfd_drake import MODELS_DIR
-from lfd_drake.panda import ARM_JOINTS, FINGER_JOINTS, PANDA_PACKAGE, ensure_panda_model
+from lfd_drake.panda import (
+    ARM_JOINTS,
+    FINGER_JOINTS,
+    PANDA_PACKAGE,
+    VISUAL_MAX_FACES,
+    ensure_panda_model,
+)
 from lfd_drake.scenario import ObjectConfig, Scenario, ScenarioError
 
 #: Name of the end-effector frame E added to the Panda's hand.
 EE_FRAME = "panda_tcp"
 
 
-def ConfigurePackageMap(parser: Parser) -> None:
-    """Registers ``package://lfd_drake`` (``models/``) and the offline Panda."""
+def ConfigurePackageMap(parser: Parser, scenario: Scenario | None = None) -> None:
+    """Registers ``package://lfd_drake`` (``models/``) and the offline Panda (its
+    visual meshes at ``scenario.robot.visual_max_faces``)."""
     pm = parser.package_map()
     if not pm.Contains("lfd_drake"):
         pm.Add("lfd_drake", str(MODELS_DIR))
     if not pm.Contains(PANDA_PACKAGE):
-        pm.Add(PANDA_PACKAGE, str(ensure_panda_model()))
+        faces = (
+            scenario.robot.visual_max_faces
+            if scenario is not None
+            else VISUAL_MAX_FACES
+        )
+        pm.Add(PANDA_PACKAGE, str(ensure_panda_model(max_faces=faces)))
 
 
 def _flat_directives(scenario: Scenario, parser: Parser) -> ModelDirectives:
@@ -120,7 +133,7 @@ def MakeControllerPlant(scenario: Scenario) -> MultibodyPlant:
     """
     plant = MultibodyPlant(scenario.plant_config.time_step)
     parser = Parser(plant)
-    ConfigurePackageMap(parser)
+    ConfigurePackageMap(parser, scenario)
     name = scenario.robot.model_instance
     keep = []
     for d in _flat_directives(scenario, parser).directives:
@@ -251,6 +264,11 @@ class JointOpening(LeafSystem):
 def _add_renderer(scene_graph, name: str, renderer_class: str) -> None:
     if scene_graph.HasRenderer(name):
         return
+    # Mesa's software rasteriser (llvmpipe, no GPU here) in the rendering thread:
+    # with its helper threads a rollout ran 25-35 % slower on 2 cores (README,
+    # "Speed"); parallelism comes from worker processes. The same images either
+    # way. Set LP_NUM_THREADS yourself to choose otherwise.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     if renderer_class not in ("", "RenderEngineVtk"):
         raise ScenarioError(
             f"cameras: renderer_class '{renderer_class}' is not supported here; "
@@ -477,7 +495,7 @@ def MakeStation(
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")
     parser = Parser(plant)
-    ConfigurePackageMap(parser)
+    ConfigurePackageMap(parser, scenario)
     ProcessModelDirectives(
         ModelDirectives(directives=scenario.directives), plant, parser
     )

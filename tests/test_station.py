@@ -324,7 +324,10 @@ def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
     assert (camera.width, camera.height) == (320, 240)
     assert camera.fps == full.cameras["camera"].fps  # kept from the base
     assert fast.base == ""  # resolved
+    assert fast.robot.visual_max_faces == 1000
+    assert fast.robot.model_instance == full.robot.model_instance  # from the base
     camera.width, camera.height = 640, 480
+    fast.robot.visual_max_faces = full.robot.visual_max_faces
     assert DumpScenario(fast) == DumpScenario(full)
     (tmp_path / "a.yaml").write_text("base: b.yaml\n")
     (tmp_path / "b.yaml").write_text("base: a.yaml\n")
@@ -333,6 +336,25 @@ def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
     (tmp_path / "c.yaml").write_text("base: nowhere.yaml\nrandom_seed: 3\n")
     with pytest.raises(ScenarioError, match=r"c\.yaml: base: .*nowhere\.yaml"):
         LoadScenario(filename=tmp_path / "c.yaml")
+
+
+def test_panda_visual_meshes_have_at_most_the_scenario_faces():
+    from lfd_drake.panda import ensure_panda_model
+
+    def faces(path):
+        return sum(line.startswith("f ") for line in path.read_text().splitlines())
+
+    light = ensure_panda_model(max_faces=1000)
+    full = ensure_panda_model()
+    assert light != full
+    counts = {p.name: faces(p) for p in (light / "meshes").glob("*_visual.obj")}
+    assert len(counts) >= 10 and max(counts.values()) <= 1000
+    assert max(faces(p) for p in (full / "meshes").glob("*_visual.obj")) > 1000
+    # Collision meshes are not decimated.
+    for p in (light / "meshes").glob("*_collision.obj"):
+        assert faces(p) == faces(full / "meshes" / p.name)
+    with pytest.raises(ValueError, match="max_faces"):
+        ensure_panda_model(max_faces=10)
 
 
 def test_scenario_layers_file_then_data():
