@@ -203,14 +203,20 @@ def bench_main(args) -> int:
             raise ValueError(
                 f"--workers: positive counts like 1,2, got {args.workers!r}"
             )
+        t = time.perf_counter()
+        spec, info = MakeBenchRolloutSpec(seed=args.seed, **spec_options)
+        info["setup_seconds"] = round(time.perf_counter() - t, 2)
         results = bench_rollouts(
             workers,
             backend=args.backend,
             address=args.address,
             rollouts=args.rollouts,
             seed=args.seed,
-            **spec_options,
+            spec=spec,
         )
+        results.update(info)
+        if args.profile:
+            results["profile"] = profile_rollout(spec, args.profile, seed=args.seed)
     elif args.what == "train":
         results = bench_train(
             data=args.data,
@@ -363,6 +369,47 @@ def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
         # Linux: kilobytes.
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
+
+
+def profile_rollout(spec, path: str | Path, *, seed: int = 0) -> dict:
+    """cProfile of one rollout of ``spec`` in this process (after a warm-up
+    rollout that builds the diagram), the mean parameters, rollout seed
+    ``[seed, 7, 1]``: stats sorted by cumulative and by own time written to
+    ``path`` (atomically; an existing file is an error). Returns the rollout's
+    figures and the path."""
+    import cProfile
+    import io
+    import pstats
+
+    from lfd_drake import rl
+    from lfd_drake.execution import single_thread
+    from lfd_drake.fileio import atomic_write_text
+
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path}: exists; remove it or choose another --profile")
+    theta = spec.action_model.initial_params()
+    with single_thread():
+        rl._RolloutJob(spec, theta, [seed, 7, 0], keep_trajectory=False)
+        profiler = cProfile.Profile()
+        cpu = time.process_time()
+        profiler.enable()
+        res = rl._RolloutJob(spec, theta, [seed, 7, 1], keep_trajectory=False)
+        profiler.disable()
+        cpu = time.process_time() - cpu
+    figures = {
+        "return": float(res.ret),
+        "sim_seconds": round(float(res.sim_seconds), 3),
+        "wall_seconds": round(float(res.wall_seconds), 2),
+        "cpu_seconds": round(cpu, 2),
+    }
+    text = io.StringIO()
+    text.write(f"# one bench rollout under cProfile: {json.dumps(figures)}\n")
+    stats = pstats.Stats(profiler, stream=text)
+    stats.sort_stats("cumulative").print_stats(60)
+    stats.sort_stats("tottime").print_stats(40)
+    atomic_write_text(path, text.getvalue())
+    return {**figures, "path": str(path)}
 
 
 def bench_rollouts(

@@ -81,6 +81,12 @@ def _add_bench(sub) -> None:
         "--duration", type=float, default=None, help="rollouts: DMP duration [s]"
     )
     g.add_argument("--settle", type=float, default=1.5, help="rollouts: [s]")
+    g.add_argument(
+        "--profile",
+        default=None,
+        metavar="FILE",
+        help="rollouts: also cProfile one rollout in this process, stats to FILE",
+    )
     p.add_argument("--json", action="store_true")
 
     def run(args):

@@ -84,6 +84,23 @@ def test_bench_rollouts_json(tiny_data):
     assert res["rollout_sim_seconds"] == pytest.approx(1.0, abs=0.01)
 
 
+def test_profile_rollout_writes_stats_once(tiny_data, tmp_path):
+    from lfd_drake.bench import MakeBenchRolloutSpec, profile_rollout
+
+    spec, _ = MakeBenchRolloutSpec(
+        data=str(tiny_data), method="pca", demos=2, epochs=2, duration=0.6, settle=0.2
+    )
+    out = tmp_path / "profile.txt"
+    res = profile_rollout(spec, out)
+    assert res["path"] == str(out)
+    assert res["sim_seconds"] == pytest.approx(0.8, abs=0.01)
+    assert _positive_finite(res["cpu_seconds"])
+    text = out.read_text()
+    assert "AdvanceTo" in text and "_CalcSegmentation" in text
+    with pytest.raises(FileExistsError, match="profile.txt"):
+        profile_rollout(spec, out)
+
+
 def test_bench_train_cli_json(tiny_data):
     r = subprocess.run(
         [
