@@ -29,8 +29,6 @@ from lfd_drake import DIAGRAMS_DIR
 #: teacher dwells there in keyframe mode).
 KEYFRAME_SAMPLE_DELAY = 0.05
 
-_WORKER_RUNNERS: dict = {}
-
 
 @dc.dataclass(frozen=True)
 class RecordJob:
@@ -105,16 +103,17 @@ def MakeJobs(
 
 
 def _runner(job: RecordJob):
+    """The job's episode runner, built once per worker process."""
     from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.execution import worker_cache
     from lfd_drake.perception.systems import LoadPcae
     from lfd_drake.scenario import LoadScenario
 
-    key = (job.scenario_file, job.object_name, job.cloud_points, job.pcae_path)
-    if key not in _WORKER_RUNNERS:
+    def build():
         scenario = LoadScenario(
             filename=job.scenario_file, data="cameras: {camera: {rgb: false}}"
         )
-        _WORKER_RUNNERS[key] = EpisodeRunner(
+        return EpisodeRunner(
             scenario,
             include_cameras=True,
             perception_object=job.object_name,
@@ -123,7 +122,9 @@ def _runner(job: RecordJob):
             camera_holds=False,
             record_period=1.0 / 30.0,
         )
-    return _WORKER_RUNNERS[key]
+
+    key = ("recorder", job.scenario_file, job.object_name, job.cloud_points)
+    return worker_cache((*key, job.pcae_path), build)
 
 
 def RecordOne(job: RecordJob):

@@ -231,6 +231,8 @@ def LoadScenario(
             scenario = yaml_load_typed(schema=Scenario, data=data, defaults=scenario)
         except (RuntimeError, ValueError, TypeError, AssertionError) as e:
             raise ScenarioError(f"<data>: {e}") from e
+        if scenario.base:
+            raise ScenarioError("<data>: base: only a scenario file can name a base")
     return ValidateScenario(scenario, where)
 
 
@@ -245,7 +247,8 @@ def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenar
         chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
         raise ScenarioError(f"{path}: base: the scenario files form a cycle ({chain})")
     try:
-        base = (yaml_load(filename=str(path)) or {}).get("base", "")
+        doc = yaml_load(filename=str(path))
+        base = doc.get("base", "") if isinstance(doc, dict) else ""
         if base:
             if not (path.parent / base).exists():
                 raise ScenarioError(

@@ -336,6 +336,8 @@ def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
     (tmp_path / "c.yaml").write_text("base: nowhere.yaml\nrandom_seed: 3\n")
     with pytest.raises(ScenarioError, match=r"c\.yaml: base: .*nowhere\.yaml"):
         LoadScenario(filename=tmp_path / "c.yaml")
+    with pytest.raises(ScenarioError, match="<data>: base"):
+        LoadScenario(data="base: box1.scenario.yaml")
 
 
 def test_panda_visual_meshes_have_at_most_the_scenario_faces():

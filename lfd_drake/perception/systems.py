@@ -172,7 +172,7 @@ class ObjectSegmenter(LeafSystem):
         self._stride = stride
         self._rays = _camera_rays(camera_config, stride).reshape(-1, 3)
         self._rays = self._rays.astype(np.float32)
-        self._height_key, self._height = None, None
+        self._height_memo: tuple[bytes, np.ndarray] | None = None
         self._shape = (
             len(range(0, camera_config.height, stride)),
             len(range(0, camera_config.width, stride)),
@@ -265,10 +265,10 @@ class ObjectSegmenter(LeafSystem):
         this times its depth plus ``X[2, 3]``. Kept for the last camera pose (a
         fixed camera pays for it once)."""
         key = X[2, :3].tobytes()
-        if self._height_key != key:
-            self._height_key = key
-            self._height = self._rays @ X[2, :3]
-        return self._height
+        memo = self._height_memo  # one read: a (key, value) pair, thread-safe
+        if memo is None or memo[0] != key:
+            memo = self._height_memo = (key, self._rays @ X[2, :3])
+        return memo[1]
 
     def _cluster(self, p_W: np.ndarray, idx: np.ndarray, robot: np.ndarray):
         """Indices into ``p_W`` of the object: workspace crop, table removal,
