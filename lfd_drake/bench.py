@@ -127,7 +127,8 @@ def bench_perception(
     cloud + self-filter + segmentation + pose + PCAE encoding of one frame (the
     render itself is in ``bench station``). ``pcae_lid_angle_probe_r2``: a ridge
     probe from the 128-D features to the lid angle, fitted on two thirds of
-    ``probe_views`` views per object and scored on the held-out third.
+    ``probe_views`` views per hinged-lid object and scored on the held-out third
+    (a drawer's opening is in metres: left out of the probe).
     """
     from lfd_drake.perception.evaluate import PerceptionProbe
     from lfd_drake.perception.systems import LoadPcae
@@ -146,7 +147,7 @@ def bench_perception(
         o_iou, o_pos, o_yaw = [], [], []
         for k in range(max(views, probe_views)):
             view = probe.View(rng, arm_near_box=(k % 2 == 1))
-            if view["features"] is not None:
+            if view["features"] is not None and probe.obj.kind == "hinged_lid":
                 feats.append(view["features"])
                 angles.append(view["true_lid_angle"])
             if k >= views:
@@ -161,6 +162,7 @@ def bench_perception(
             "segmentation_iou_mean": round(float(np.mean(o_iou)), 4),
             "pose_error_cm_max": round(float(np.max(o_pos)), 3),
             "yaw_error_deg_max": round(float(np.max(o_yaw)), 3),
+            "ms_per_frame": round(float(np.median(ms[-len(o_iou) :])), 2),
         }
         ious += o_iou
         pos += o_pos
@@ -175,8 +177,11 @@ def bench_perception(
         "self_filter_removed_min": round(float(np.min(removed)), 5),
         "ms_per_frame": round(float(np.median(ms)), 2),
         "ms_per_frame_p90": round(float(np.percentile(ms, 90)), 2),
-        "pcae_lid_angle_probe_r2": round(
-            LidAngleProbe(np.asarray(feats), np.asarray(angles), seed), 4
+        # None: too few hinged-lid views to fit and score a probe.
+        "pcae_lid_angle_probe_r2": (
+            round(LidAngleProbe(np.asarray(feats), np.asarray(angles), seed), 4)
+            if len(feats) >= 6
+            else None
         ),
         "per_object": per_object,
     }
@@ -227,7 +232,12 @@ def bench_main(args) -> int:
     elif args.what == "station":
         results = bench_station(args.scenario, seconds=args.seconds, seed=args.seed)
     elif args.what == "perception":
-        files = [str(DIAGRAMS_DIR / f"{n}.scenario.yaml") for n in ("box1", "box2")]
+        names = [n.strip() for n in args.objects.split(",") if n.strip()]
+        files = [DIAGRAMS_DIR / f"{n}.scenario.yaml" for n in names]
+        missing = [str(f) for f in files if not f.exists()]
+        if missing:
+            raise SystemExit(f"--objects: no scenario file {', '.join(missing)}")
+        files = [str(f) for f in files]
         results = bench_perception(
             files, views=args.views, seed=args.seed, pcae_path=args.pcae
         )

@@ -63,6 +63,12 @@ def _add_bench(sub) -> None:
     p.add_argument("--views", type=int, default=16, help="perception: views each")
     p.add_argument("--pcae", default=None, help="perception: PCAE weights file")
     p.add_argument(
+        "--objects",
+        default="box1,box2",
+        help="perception: objects (their diagrams/NAME.scenario.yaml), e.g. "
+        "box1,box2,sqr1,oct1,drawer",
+    )
+    p.add_argument(
         "--cores",
         type=int,
         default=None,

@@ -136,3 +136,23 @@ def test_bench_cli_rejects_bad_worker_counts():
         text=True,
     )
     assert r.returncode == 2 and "--workers" in r.stderr
+
+
+def test_bench_perception_scores_a_drawer_and_names_unknown_objects():
+    from lfd_drake.bench import bench_perception
+
+    res = bench_perception(
+        [str(DIAGRAMS_DIR / "drawer.scenario.yaml")], views=2, probe_views=2
+    )
+    drawer = res["per_object"]["drawer"]
+    assert res["views"] == 2 and drawer["segmentation_iou_mean"] > 0.9
+    assert drawer["pose_error_cm_max"] < 3.0 and drawer["ms_per_frame"] > 0
+    # No hinged lid, no lid-angle probe (a drawer's opening is in metres).
+    assert res["pcae_lid_angle_probe_r2"] is None
+    r = subprocess.run(
+        [sys.executable, "-m", "lfd_drake.cli", "bench", "perception"]
+        + ["--objects", "box1,nothere"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode != 0 and "nothere.scenario.yaml" in r.stderr
