@@ -439,6 +439,55 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
         TransferSettings(domain_hmm="target")
 
 
+def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
+    tasks, data_dir, tmp_path
+):
+    from lfd_drake.experiments.transfer import _limited_indices
+
+    src, tgt = tasks["box1_open_keyframe"], tasks["box2_open_keyframe"]
+    job = TransferJob("object", tgt.name, 0, src.name, (2,))
+    recs = {}
+    for variant in ("combined", "target"):
+        st = TransferSettings(**SETTINGS, object_hmm=variant)
+        (recs[variant],) = run_transfer_job(job, tgt, src, st)
+        assert recs[variant]["error"] is None
+        assert recs[variant]["object_settings"] == {"hmm": variant}
+    c, t = recs["combined"], recs["target"]
+    # The same representation (the same union, seeds and epochs) ...
+    assert c["best_epoch"] == t["best_epoch"]
+    assert c["select_history"] == t["select_history"]
+    # ... and, for "target", a goal HMM on the 2 target demos' latents only.
+    assert t["threshold"] != c["threshold"]
+    split = target_split(tgt, 0)
+    idx = _limited_indices(split, 2)
+    assert len(idx) == 2 and t["n_target_train"] == 2 and t["n_train"] > 2
+    st = TransferSettings(**SETTINGS, object_hmm="target")
+    assert st.to_dict() == TransferSettings(**SETTINGS).to_dict()
+    # A run of the other variant refuses the stored object records; old records
+    # without object_settings count as "combined".
+    out = tmp_path / "out"
+    sets = f"{src.name},{tgt.name}"
+    run_transfer(data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS)
+    with pytest.raises(ValueError, match="other settings"):
+        run_transfer(
+            data_dir, "object", "2", seeds=1, out=out, sets=sets,
+            object_hmm="target", **SETTINGS,
+        )  # fmt: skip
+    lines = (out / RESULTS_FILE).read_text().splitlines()
+    old = []
+    for line in lines:
+        rec = json.loads(line)
+        rec.pop("object_settings", None)
+        old.append(json.dumps(rec))
+    (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
+    again = run_transfer(
+        data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS
+    )
+    assert again["object"]["run"]["computed"] == 0
+    with pytest.raises(ValueError, match="object_hmm"):
+        TransferSettings(object_hmm="source")
+
+
 def test_experiment_resumes_and_cli(run, data_dir, capsys):
     out, _ = run
     n_lines = len((out / RESULTS_FILE).read_text().splitlines())

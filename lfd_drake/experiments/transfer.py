@@ -41,7 +41,8 @@ Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
      (:func:`~lfd_drake.learning.transfer.object_transfer_demos`), epoch selection
      on the target's validation positives; the goal HMM is fitted on the union's
      latents too (the thesis trains "the model on the combined data": one skill, two
-     objects).
+     objects); ``object_hmm="target"`` (``--object-hmm target``) fits it on the
+     limited target demos' latents only, so that its threshold is the target's.
    * ``domain`` (perceptual domain adaptation, 8.3; pairs: every task that has
      target-domain features, by default ``rgb``, the ImageNet-CNN features of the
      unsegmented colour image from ``lfd-drake dataset features``): the source
@@ -146,6 +147,7 @@ from lfd_drake.learning.transfer import (
 
 __all__ = [
     "DOMAIN_HMMS",
+    "OBJECT_HMMS",
     "SETTINGS",
     "TransferJob",
     "TransferSettings",
@@ -187,6 +189,9 @@ _LIMIT_STREAM = 4
 #: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
 #: adapted latents of the limited target-domain training demos.
 DOMAIN_HMMS: tuple[str, ...] = ("source", "refit")
+#: Goal HMM of the object arm: fitted on the union's latents (``combined``, the
+#: default) or on the limited target demos' latents only (``target``).
+OBJECT_HMMS: tuple[str, ...] = ("combined", "target")
 #: Version of the domain adaptation (stored in domain records' ``domain_settings``;
 #: a re-run refuses records of another version). 1: target std floored at 1e-8 x
 #: max, weight decay 1e-5 (records of that code lack ``domain_settings``); 2: std
@@ -216,10 +221,18 @@ class TransferSettings:
     #: :meth:`to_dict` (so the other arms' records stay valid); stored in the
     #: domain records' ``domain_settings`` instead.
     domain_hmm: str = "source"
+    #: Goal HMM of the object arm (one of :data:`OBJECT_HMMS`). Not in
+    #: :meth:`to_dict` either; stored in the object records' ``object_settings``
+    #: (records without it are ``combined``).
+    object_hmm: str = "combined"
 
     def __post_init__(self) -> None:
         if not self.lr_scale > 0:
             raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
+        if self.object_hmm not in OBJECT_HMMS:
+            raise ValueError(
+                f"object_hmm must be one of {OBJECT_HMMS}, got {self.object_hmm!r}"
+            )
         if self.domain_hmm not in DOMAIN_HMMS:
             raise ValueError(
                 f"domain_hmm must be one of {DOMAIN_HMMS}, got {self.domain_hmm!r}"
@@ -240,6 +253,7 @@ class TransferSettings:
     def to_dict(self) -> dict[str, Any]:
         d = dc.asdict(self)
         del d["domain_hmm"]
+        del d["object_hmm"]
         d["split"] = self.monitoring().to_dict()["split"]
         d["record_version"] = RECORD_VERSION
         return d
@@ -247,6 +261,10 @@ class TransferSettings:
     def domain_dict(self) -> dict[str, Any]:
         """The domain arm's own settings (its records' ``domain_settings``)."""
         return {"hmm": self.domain_hmm, "version": DOMAIN_VERSION}
+
+    def object_dict(self) -> dict[str, Any]:
+        """The object arm's own settings (its records' ``object_settings``)."""
+        return {"hmm": self.object_hmm}
 
 
 @dc.dataclass(frozen=True, order=True)
@@ -472,7 +490,11 @@ def run_transfer_job(
             elif job.arm == "object":
                 assert source is not None
                 src_train, src_ids = _source_train(source, job.seed)
-                shared = {"n_source_train": len(src_train), "source_train_ids": src_ids}
+                shared = {
+                    "n_source_train": len(src_train),
+                    "source_train_ids": src_ids,
+                    "object_settings": settings.object_dict(),
+                }
             elif job.arm == "domain":
                 assert source is not None
                 _check_paired(source, target)
@@ -522,6 +544,12 @@ def run_transfer_job(
                         train = object_transfer_demos(src_train, tgt_train)
                     rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
                     extra["lr"] = float(rep.config.lr)
+                    if job.arm == "object" and settings.object_hmm == "target":
+                        t1 = time.perf_counter()
+                        hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
+                            rep.transform_demos(tgt_train)
+                        )
+                        extra["hmm_seconds"] = time.perf_counter() - t1
                 rec = {
                     **base,
                     **shared,
@@ -843,6 +871,7 @@ def run_transfer(
     lr_scale: float = FINE_TUNE_LR_SCALE,
     domain_features: str = DOMAIN_FEATURES,
     domain_hmm: str = "source",
+    object_hmm: str = "combined",
     only_agreeing: bool = False,
     test: str = "welch",
     alpha: float = 0.05,
@@ -862,7 +891,8 @@ def run_transfer(
     ``domain_features``: the target domain of ``domain`` (a side-car kind of
     ``lfd-drake dataset features``; sets without it are left out).
     ``domain_hmm``: the domain arm's goal HMM, ``source`` or ``refit`` (see the
-    module docstring).
+    module docstring). ``object_hmm``: the object arm's goal HMM, fitted on the
+    union's latents (``combined``) or on the limited target demos' (``target``).
     ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
     ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
     :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them.
@@ -903,6 +933,7 @@ def run_transfer(
         only_agreeing=bool(only_agreeing),
         lr_scale=float(lr_scale),
         domain_hmm=str(domain_hmm),
+        object_hmm=str(object_hmm),
     )
     if isinstance(sets, str):
         sets = [s for s in sets.split(",") if s.strip()]
@@ -964,6 +995,7 @@ def run_transfer(
     results_path = out_dir / RESULTS_FILE
     settings_dict = _json_safe(settings.to_dict())
     domain_dict = _json_safe(settings.domain_dict())
+    object_dict = _json_safe(settings.object_dict())
     failed: list[dict[str, Any]] = []
     computed = 0
     summaries: dict[str, dict[str, Any]] = {}
@@ -989,23 +1021,30 @@ def run_transfer(
             arm, tgt, src, feats = wanted[key]
             fp = data[feats][tgt].fingerprint
             sfp = by_name[src].fingerprint if src else None
-            # Domain records also depend on the domain arm's own settings (records
-            # of the first adaptation code have none).
-            dom_ok = arm != "domain" or r.get("domain_settings") == domain_dict
+            # Domain and object records also depend on their arm's own settings
+            # (records of the first adaptation code have none; object records
+            # without them fitted the goal HMM on the union).
+            arm_stored, arm_now = None, None
+            if arm == "domain":
+                arm_stored, arm_now = r.get("domain_settings"), domain_dict
+            elif arm == "object":
+                arm_stored = r.get("object_settings", {"hmm": "combined"})
+                arm_now = object_dict
+            arm_ok = arm_stored == arm_now
             if (
                 r.get("settings") != settings_dict
-                or not dom_ok
+                or not arm_ok
                 or r.get("data_fingerprint") != fp
                 or r.get("source_fingerprint") != sfp
             ):
                 what = (
                     "data"
-                    if r.get("settings") == settings_dict and dom_ok
+                    if r.get("settings") == settings_dict and arm_ok
                     else "settings"
                 )
                 stored, now = r.get("settings"), settings_dict
-                if not dom_ok:
-                    stored, now = r.get("domain_settings"), domain_dict
+                if not arm_ok:
+                    stored, now = arm_stored, arm_now
                 raise ValueError(
                     f"{results_path} holds {key} computed with other {what} "
                     f"(stored {stored}; now {now}); pass force "
@@ -1097,6 +1136,8 @@ def run_transfer(
             summary["settings"] = settings_dict
             if s == "domain":
                 summary["domain_settings"] = domain_dict
+            if s == "object":
+                summary["object_settings"] = object_dict
             summary["data_dir"] = str(data_dir)
             files = {"results": RESULTS_FILE, "table": f"table_{s}.txt"}
             if plots:
@@ -1161,6 +1202,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             lr_scale=args.lr_scale,
             domain_features=args.domain_features,
             domain_hmm=args.domain_hmm,
+            object_hmm=args.object_hmm,
             only_agreeing=args.only_agreeing,
             test=args.test,
             alpha=args.alpha,
@@ -1248,6 +1290,14 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         help="goal HMM of --setting domain: the source model's, unchanged "
         "(source), or one refit on the adapted latents of the limited target "
         "training demos (refit); default %(default)s",
+    )
+    p.add_argument(
+        "--object-hmm",
+        default="combined",
+        choices=OBJECT_HMMS,
+        help="goal HMM of --setting object: fitted on the latents of the source + "
+        "limited target demos the model trains on (combined), or on the limited "
+        "target demos' only (target); default %(default)s",
     )
     p.add_argument(
         "--test",
