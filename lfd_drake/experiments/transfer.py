@@ -262,6 +262,14 @@ class TransferSettings:
         """The domain arm's own settings (its records' ``domain_settings``)."""
         return {"hmm": self.domain_hmm, "version": DOMAIN_VERSION}
 
+    def refits_goal_hmm(self, arm: str) -> bool:
+        """Whether ``arm``'s goal HMM (and threshold) is fitted on the limited
+        target demos' latents: ``domain`` with ``domain_hmm="refit"``, ``object``
+        with ``object_hmm="target"``."""
+        return (arm == "domain" and self.domain_hmm == "refit") or (
+            arm == "object" and self.object_hmm == "target"
+        )
+
     def object_dict(self) -> dict[str, Any]:
         """The object arm's own settings (its records' ``object_settings``)."""
         return {"hmm": self.object_hmm}
@@ -526,14 +534,7 @@ def run_transfer_job(
                         model_seed,
                         settings,
                     )
-                    if settings.domain_hmm == "refit":
-                        t1 = time.perf_counter()
-                        hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
-                            rep.transform_demos(tgt_train)
-                        )
-                        extra["hmm_seconds"] = time.perf_counter() - t1
-                    else:
-                        hmm = source_hmm
+                    hmm = source_hmm
                 else:
                     rep = _make_rep("ours", target.mode, model_seed, ms)
                     if job.arm == "skill":
@@ -544,12 +545,12 @@ def run_transfer_job(
                         train = object_transfer_demos(src_train, tgt_train)
                     rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
                     extra["lr"] = float(rep.config.lr)
-                    if job.arm == "object" and settings.object_hmm == "target":
-                        t1 = time.perf_counter()
-                        hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
-                            rep.transform_demos(tgt_train)
-                        )
-                        extra["hmm_seconds"] = time.perf_counter() - t1
+                if settings.refits_goal_hmm(job.arm):
+                    t1 = time.perf_counter()
+                    hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
+                        rep.transform_demos(tgt_train)
+                    )
+                    extra["hmm_seconds"] = time.perf_counter() - t1
                 rec = {
                     **base,
                     **shared,
