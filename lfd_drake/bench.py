@@ -144,7 +144,7 @@ def bench_perception(
         probe = PerceptionProbe(scenario, name, pcae=pcae)
         rng = np.random.default_rng(seed)
         probe.View(rng)  # warm-up (first render)
-        o_iou, o_pos, o_yaw = [], [], []
+        o_iou, o_pos, o_yaw, o_ms = [], [], [], []
         for k in range(max(views, probe_views)):
             view = probe.View(rng, arm_near_box=(k % 2 == 1))
             if view["features"] is not None and probe.obj.kind == "hinged_lid":
@@ -157,16 +157,17 @@ def bench_perception(
             o_pos.append(s["pos_err_cm"])
             o_yaw.append(s["yaw_err_deg"])
             removed.append(s["robot_removed_fraction"])
-            ms.append(1000 * view["seconds"])
+            o_ms.append(1000 * view["seconds"])
         per_object[name] = {
             "segmentation_iou_mean": round(float(np.mean(o_iou)), 4),
             "pose_error_cm_max": round(float(np.max(o_pos)), 3),
             "yaw_error_deg_max": round(float(np.max(o_yaw)), 3),
-            "ms_per_frame": round(float(np.median(ms[-len(o_iou) :])), 2),
+            "ms_per_frame": round(float(np.median(o_ms)), 2),
         }
         ious += o_iou
         pos += o_pos
         yaw += o_yaw
+        ms += o_ms
     return {
         "views": len(ious),
         "segmentation_iou_mean": round(float(np.mean(ious)), 4),
@@ -208,9 +209,7 @@ def bench_main(args) -> int:
             raise ValueError(
                 f"--workers: positive counts like 1,2, got {args.workers!r}"
             )
-        t = time.perf_counter()
-        spec, info = MakeBenchRolloutSpec(seed=args.seed, **spec_options)
-        info["setup_seconds"] = round(time.perf_counter() - t, 2)
+        spec, info = _timed_spec(seed=args.seed, **spec_options)
         results = bench_rollouts(
             workers,
             backend=args.backend,
@@ -362,6 +361,14 @@ def MakeBenchRolloutSpec(
     }
 
 
+def _timed_spec(**options) -> tuple[object, dict]:
+    """:func:`MakeBenchRolloutSpec` and its info, with ``setup_seconds``."""
+    t = time.perf_counter()
+    spec, info = MakeBenchRolloutSpec(**options)
+    info["setup_seconds"] = round(time.perf_counter() - t, 2)
+    return spec, info
+
+
 def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
     """One rollout in a worker (diagram built once per worker) and what it cost."""
     import resource
@@ -450,9 +457,7 @@ def bench_rollouts(
 
     info: dict = {}
     if spec is None:
-        t = time.perf_counter()
-        spec, info = MakeBenchRolloutSpec(seed=seed, **spec_options)
-        info["setup_seconds"] = round(time.perf_counter() - t, 2)
+        spec, info = _timed_spec(seed=seed, **spec_options)
     theta = spec.action_model.initial_params()
 
     def jobs(tag: str, n: int) -> list:
