@@ -29,9 +29,9 @@ def scenario():
     )
 
 
-@pytest.fixture(scope="module")
-def learned(scenario):
-    """Two perceived demos of the quick teacher; PCA goal model; DMP on them."""
+def _two_demo_models(scenario, mode: str, *, seed: int, style: str, **action_options):
+    """Two perceived box1-open demos of a teacher style, a PCA goal model on them
+    and the mode's action model: ``(demos, rep, hmm, values, model)``."""
     from lfd_drake.teachers import TEACHER_STYLES
 
     torch.set_num_threads(1)
@@ -39,17 +39,26 @@ def learned(scenario):
         scenario,
         "box1",
         "open",
-        "continuous",
+        mode,
         2,
-        seed=3,
-        style=TEACHER_STYLES["quick"],
+        seed=seed,
+        style=TEACHER_STYLES[style],
         progress=False,
     )
     positives = [(d.features, d.actions) for d in demos]
-    rep, hmm, values, info = rl.TrainGoalModel(
-        "pca", "continuous", positives, seed=0, hmm_restarts=1
+    rep, hmm, values, _ = rl.TrainGoalModel(
+        "pca", mode, positives, seed=0, hmm_restarts=1
     )
-    model = rl.FitActionModel(demos, "continuous", "open", n_bases=10)
+    model = rl.FitActionModel(demos, mode, "open", **action_options)
+    return demos, rep, hmm, values, model
+
+
+@pytest.fixture(scope="module")
+def learned(scenario):
+    """Two perceived demos of the quick teacher; PCA goal model; DMP on them."""
+    demos, rep, hmm, values, model = _two_demo_models(
+        scenario, "continuous", seed=3, style="quick", n_bases=10
+    )
     rollouts = rl.RolloutDiagram(scenario, "box1", "open", model, rep, hmm, values)
     return {
         "demos": demos,
@@ -331,24 +340,9 @@ def test_early_stop_extrapolates_the_return(short, monkeypatch):
 def test_keyframe_returns(scenario):
     """Keyframe mode: the return is the sum, mean or last of the keyframes' POMRP
     rewards, as asked; an unknown kind is refused before anything is built."""
-    from lfd_drake.teachers import TEACHER_STYLES
-
-    torch.set_num_threads(1)
-    demos = rl.RecordActionDemos(
-        scenario,
-        "box1",
-        "open",
-        "keyframe",
-        2,
-        seed=5,
-        style=TEACHER_STYLES["careful"],
-        progress=False,
+    demos, rep, hmm, values, model = _two_demo_models(
+        scenario, "keyframe", seed=5, style="careful"
     )
-    positives = [(d.features, d.actions) for d in demos]
-    rep, hmm, values, _ = rl.TrainGoalModel(
-        "pca", "keyframe", positives, seed=0, hmm_restarts=1
-    )
-    model = rl.FitActionModel(demos, "keyframe", "open")
     args = (scenario, "box1", "open", model, rep, hmm, values)
     with pytest.raises(ValueError, match="keyframe_return"):
         rl.RolloutDiagram(*args, keyframe_return="first")
