@@ -559,8 +559,8 @@ def bench_train(
     from lfd_drake.execution import single_thread
     from lfd_drake.experiments.monitoring import (
         MonitoringSettings,
-        _goal_hmm,
-        _make_rep,
+        new_goal_hmm,
+        new_representation,
     )
 
     t = time.perf_counter()
@@ -568,13 +568,13 @@ def bench_train(
     prepare = time.perf_counter() - t
     settings = MonitoringSettings(epochs=epochs, eval_every=epochs)
     with single_thread():
-        rep = _make_rep("ours", "continuous", seed, settings)
+        rep = new_representation("ours", "continuous", seed, settings)
         t, c = time.perf_counter(), time.process_time()
         rep.fit(pairs)
         train, train_cpu = time.perf_counter() - t, time.process_time() - c
         latents = rep.transform_demos(pairs)
         t, c = time.perf_counter(), time.process_time()
-        hmm = _goal_hmm(seed + 1, hmm_restarts).fit(latents)
+        hmm = new_goal_hmm(seed + 1, hmm_restarts).fit(latents)
         hmm_seconds, hmm_cpu = time.perf_counter() - t, time.process_time() - c
     return {
         "data": where,

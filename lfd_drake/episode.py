@@ -40,6 +40,39 @@ from lfd_drake.station import (
 from lfd_drake.systems import MakePosePath, PoseTrajectorySource
 
 
+def AddEpisodeStation(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    *,
+    meshcat: Meshcat | None = None,
+    include_cameras: bool = True,
+    camera_holds: bool = True,
+):
+    """Adds the station (named ``station``, see
+    :func:`~lfd_drake.station.MakeStation`) to ``builder`` and exports its robot
+    inputs as the diagram's ``gripper`` (``{robot}.gripper_width_desired``) and
+    ``use_robot_state`` (``{robot}.use_robot_state``), the two inputs every
+    episode fixes in its context. The caller connects a trajectory source to
+    ``{robot}.X_WE_desired``. Returns the station."""
+    station = builder.AddNamedSystem(
+        "station",
+        MakeStation(
+            scenario,
+            meshcat=meshcat,
+            include_cameras=include_cameras,
+            camera_holds=camera_holds,
+        ),
+    )
+    robot = scenario.robot.model_instance
+    builder.ExportInput(
+        station.GetInputPort(f"{robot}.gripper_width_desired"), "gripper"
+    )
+    builder.ExportInput(
+        station.GetInputPort(f"{robot}.use_robot_state"), "use_robot_state"
+    )
+    return station
+
+
 @dc.dataclass
 class EpisodeResult:
     """What one episode produced (ground truth is for evaluation only)."""
@@ -94,25 +127,16 @@ class EpisodeRunner:
         self.perception_object = perception_object
         self.cloud_points = int(cloud_points)
         builder = DiagramBuilder()
-        self.station = builder.AddNamedSystem(
-            "station",
-            MakeStation(
-                scenario,
-                meshcat=meshcat,
-                include_cameras=include_cameras,
-                camera_holds=camera_holds,
-            ),
+        self.station = AddEpisodeStation(
+            builder,
+            scenario,
+            meshcat=meshcat,
+            include_cameras=include_cameras,
+            camera_holds=camera_holds,
         )
         first = RigidTransform()
         self.source = PoseTrajectorySource.AddToBuilder(
             builder, self.station, MakePosePath([0.0, 1.0], [first, first])
-        )
-        robot = scenario.robot.model_instance
-        builder.ExportInput(
-            self.station.GetInputPort(f"{robot}.gripper_width_desired"), "gripper"
-        )
-        builder.ExportInput(
-            self.station.GetInputPort(f"{robot}.use_robot_state"), "use_robot_state"
         )
         self._opening_loggers = {}
         for obj in scenario.objects:

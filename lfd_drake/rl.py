@@ -612,8 +612,9 @@ class RolloutDiagram:
         keyframe_return: str = "sum",
         _spec: RolloutSpec | None = None,
     ) -> None:
+        from lfd_drake.episode import AddEpisodeStation
         from lfd_drake.perception.systems import AddPerceptionChain
-        from lfd_drake.station import MakeControllerPlant, MakeStation
+        from lfd_drake.station import MakeControllerPlant
 
         self._spec = _spec
         self._spec_args = (
@@ -653,14 +654,8 @@ class RolloutDiagram:
         self.offset = float(getattr(camera, "capture_offset", 0.0)) + SAMPLE_DELAY
 
         builder = DiagramBuilder()
-        self.station = builder.AddNamedSystem(
-            "station",
-            MakeStation(
-                scenario,
-                meshcat=meshcat,
-                include_cameras=True,
-                camera_holds=continuous,
-            ),
+        self.station = AddEpisodeStation(
+            builder, scenario, meshcat=meshcat, camera_holds=continuous
         )
         if continuous:
             self.source = DmpTrajectorySource.AddToBuilder(
@@ -708,15 +703,8 @@ class RolloutDiagram:
                 self.encoder.GetInputPort("has_observation"),
             )
             self.monitor = self.reward = None
-        robot = scenario.robot.model_instance
-        builder.ExportInput(
-            self.station.GetInputPort(f"{robot}.gripper_width_desired"), "gripper"
-        )
-        builder.ExportInput(
-            self.station.GetInputPort(f"{robot}.use_robot_state"), "use_robot_state"
-        )
         obj = next(o for o in scenario.objects if o.name == object_name)
-        self._signal = "lid_angle" if obj.kind == "hinged_lid" else "opening"
+        self._signal = obj.opening_signal
         self.logger = (
             AddTrajectoryLogger(builder, self.station, record_period)
             if record_period
@@ -1380,7 +1368,7 @@ def TrainGoalModel(
     """Representation, goal HMM and MRP values from positive demonstrations.
 
     The training of the monitoring experiment
-    (:func:`lfd_drake.experiments.monitoring._fit_representation`, the same
+    (:func:`lfd_drake.experiments.monitoring.fit_representation`, the same
     settings and selection): ``positives`` are ``(features (T, F), actions (T,
     7))`` pairs without no-observation frames; "ours" keeps the epoch whose goal
     model best tells ``val`` (default: the training demos) from their reversals.
@@ -1388,11 +1376,11 @@ def TrainGoalModel(
     over sequences as long as the demos on average. Returns ``(representation,
     goal_hmm, mrp_values, info)``.
     """
+    from lfd_drake.execution import single_thread
     from lfd_drake.experiments.monitoring import (
         MonitoringSettings,
-        _fit_representation,
-        _make_rep,
-        _single_thread,
+        fit_representation,
+        new_representation,
     )
     from lfd_drake.learning.reward import MrpValues
 
@@ -1402,9 +1390,9 @@ def TrainGoalModel(
         latent_dim=latent_dim,
         hmm_restarts=hmm_restarts,
     )
-    with _single_thread():
-        rep = _make_rep(method, mode, int(seed), settings)
-        rep, hmm, info = _fit_representation(
+    with single_thread():
+        rep = new_representation(method, mode, int(seed), settings)
+        rep, hmm, info = fit_representation(
             rep, positives, positives if val is None else val, int(seed) + 1, settings
         )
     length = int(np.ceil(np.mean([len(x) for x, _ in positives])))

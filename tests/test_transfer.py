@@ -370,7 +370,7 @@ def test_domain_adaptation_runs_and_beats_untrained_encoder(tmp_path):
 
 
 def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
-    from lfd_drake.experiments.monitoring import _derived_seed
+    from lfd_drake.experiments.common import derived_seed
     from lfd_drake.experiments.transfer import _limited_indices, _pretrain_source
     from lfd_drake.learning.domain import DomainAdaptedEncoder
     from lfd_drake.learning.goal_model import GoalHMM
@@ -411,7 +411,7 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
         # training demos, with the other arms' HMM seed.
         idx = _limited_indices(split, limit)
         adapted = DomainAdaptedEncoder(
-            source_model, epochs=EPOCHS, seed=_derived_seed(seed, name, 2)
+            source_model, epochs=EPOCHS, seed=derived_seed(seed, name, 2)
         ).fit(
             [tgt.positives[i] for i in idx],
             [src.positives[i] for i in idx],

@@ -70,7 +70,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses as dc
-import fcntl
 import hashlib
 import json
 import math
@@ -79,14 +78,28 @@ import sys
 import time
 import traceback
 import warnings
-import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lfd_drake.fileio import atomic_write_bytes, atomic_write_text
+from lfd_drake.execution import single_thread
+from lfd_drake.experiments.common import (
+    append_line,
+    derived_seed,
+    json_safe,
+    mean_std,
+    out_lock,
+    parse_lines,
+    pct,
+    resolve_seeds,
+    rewrite_lines,
+    save_figure,
+    seed_stream,
+    text_grid,
+)
+from lfd_drake.fileio import atomic_write_text
 
 __all__ = [
     "ABLATION_LABELS",
@@ -95,10 +108,13 @@ __all__ = [
     "MonitoringSettings",
     "TaskData",
     "expand_methods",
+    "fit_representation",
     "format_tables",
     "load_tasks",
     "method_applies",
     "monitoring_main",
+    "new_goal_hmm",
+    "new_representation",
     "read_results",
     "register_monitoring",
     "run_job",
@@ -132,7 +148,6 @@ FIG_NORMAL = "fig6_1_normal.png"
 FIG_OPTIMAL = "fig6_2_optimal.png"
 FIG_ABLATION = "fig6_4_ablation.png"
 FIG_LATENT = "fig6_5_latent.png"
-_LOCK_FILE = ".monitoring.lock"
 #: Version of the record layout in results.jsonl.
 RECORD_VERSION = 1
 
@@ -300,17 +315,6 @@ def load_tasks(
 # --------------------------------------------------------------------------- seeding
 
 
-def _task_code(task: str) -> int:
-    return zlib.crc32(task.encode("utf-8"))
-
-
-def _stream(seed: int, task: str, k: int) -> np.random.Generator:
-    """Generator ``k`` of (seed, task): 0 split, 1 near-misses, 2 model, 3 HMM."""
-    if seed < 0:
-        raise ValueError(f"seeds must be >= 0, got {seed}")
-    return np.random.default_rng([int(seed), _task_code(task), int(k)])
-
-
 def split_counts(n_positive: int) -> tuple[int, int, int]:
     """Train / validation / test sizes for ``n_positive`` positives (50 / 25 / 25 %,
     rounded half up, at least one each)."""
@@ -336,17 +340,13 @@ def split_indices(
     ``test``, or all when there are fewer; without replacement). Each list is
     sorted. Deterministic in (seed, task)."""
     n_train, n_val, _ = split_counts(n_positive)
-    perm = _stream(seed, task, 0).permutation(n_positive)
+    perm = seed_stream(seed, task, 0).permutation(n_positive)
     train = np.sort(perm[:n_train])
     val = np.sort(perm[n_train : n_train + n_val])
     test = np.sort(perm[n_train + n_val :])
     k = min(test.size, int(n_near_miss))
-    nm = np.sort(_stream(seed, task, 1).choice(int(n_near_miss), k, replace=False))
+    nm = np.sort(seed_stream(seed, task, 1).choice(int(n_near_miss), k, replace=False))
     return {"train": train, "val": val, "test": test, "near_miss": nm}
-
-
-def _derived_seed(seed: int, task: str, k: int) -> int:
-    return int(_stream(seed, task, k).integers(1 << 30))
 
 
 # --------------------------------------------------------------------------- methods
@@ -483,15 +483,11 @@ class JobSpec:
 # --------------------------------------------------------------------------- one job
 
 
-def _single_thread() -> contextlib.AbstractContextManager[None]:
-    """torch, BLAS and OpenMP limited to one thread (restored afterwards); see
-    :func:`lfd_drake.execution.single_thread`."""
-    from lfd_drake.execution import single_thread
-
-    return single_thread()
-
-
-def _make_rep(method: str, mode: str, seed: int, settings: MonitoringSettings) -> Any:
+def new_representation(
+    method: str, mode: str, seed: int, settings: MonitoringSettings
+) -> Any:
+    """An unfitted representation of ``method`` (``ours``, ``ours:<ablation>``,
+    ``pca``, ``umap``) for ``mode`` with these settings, seeded by ``seed``."""
     from lfd_drake.learning.baselines import make_representation
     from lfd_drake.learning.representation import ThesisModel, ThesisModelConfig
 
@@ -509,7 +505,9 @@ def _make_rep(method: str, mode: str, seed: int, settings: MonitoringSettings) -
     return make_representation(base, mode, latent_dim=settings.latent_dim, seed=seed)
 
 
-def _goal_hmm(seed: int, restarts: int) -> Any:
+def new_goal_hmm(seed: int, restarts: int) -> Any:
+    """The monitoring protocol's unfitted goal HMM (``restarts`` Baum-Welch
+    restarts, one thread)."""
     from lfd_drake.learning.goal_model import GoalHMM
 
     return GoalHMM(n_init=restarts, seed=seed, n_threads=1)
@@ -520,7 +518,7 @@ def _reversal_accuracy(hmm: Any, latents: Sequence[np.ndarray]) -> float:
     return float(hmm.evaluate(latents, [z[::-1] for z in latents])["accuracy"])
 
 
-def _fit_representation(
+def fit_representation(
     rep: Any,
     train: Sequence[tuple[np.ndarray, np.ndarray]],
     val: Sequence[tuple[np.ndarray, np.ndarray]],
@@ -543,7 +541,9 @@ def _fit_representation(
 
         def select(model: ThesisModel) -> float:
             try:
-                h = _goal_hmm(hmm_seed, val_restarts).fit(model.transform_demos(train))
+                h = new_goal_hmm(hmm_seed, val_restarts).fit(
+                    model.transform_demos(train)
+                )
                 score = _reversal_accuracy(h, model.transform_demos(val))
             except (ValueError, RuntimeError, np.linalg.LinAlgError):
                 h, score = None, -1.0  # e.g. a degenerate latent early in training
@@ -560,7 +560,9 @@ def _fit_representation(
         rep.fit(train)
     t1 = time.perf_counter()
     if hmm is None:
-        hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(rep.transform_demos(train))
+        hmm = new_goal_hmm(hmm_seed, settings.hmm_restarts).fit(
+            rep.transform_demos(train)
+        )
     info["train_seconds"] = t1 - t0
     info["hmm_seconds"] = time.perf_counter() - t1
     return rep, hmm, info
@@ -586,7 +588,7 @@ def run_job(
         "data_fingerprint": task.fingerprint,
     }
     try:
-        with _single_thread():
+        with single_thread():
             rec = _run_job(spec, task, settings)
     except Exception as exc:  # noqa: BLE001 - reported as a failed job
         tb = traceback.format_exc().strip().splitlines()
@@ -609,11 +611,11 @@ def _run_job(
     val = [task.positives[i] for i in split["val"]]
     test = [task.positives[i] for i in split["test"]]
     nm = [task.near_misses[i] for i in split["near_miss"]]
-    model_seed = _derived_seed(spec.seed, spec.task, 2)
-    hmm_seed = _derived_seed(spec.seed, spec.task, 3)
+    model_seed = derived_seed(spec.seed, spec.task, 2)
+    hmm_seed = derived_seed(spec.seed, spec.task, 3)
 
-    rep = _make_rep(spec.method, task.mode, model_seed, settings)
-    rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, settings)
+    rep = new_representation(spec.method, task.mode, model_seed, settings)
+    rep, hmm, info = fit_representation(rep, train, val, hmm_seed, settings)
 
     z_test = rep.transform_demos(test)
     z_nm = rep.transform_demos(nm)
@@ -651,96 +653,17 @@ def _run_job(
 # --------------------------------------------------------------------------- files
 
 
-def _parse_lines(path: Path) -> tuple[list[dict[str, Any]], bool]:
-    """Complete, parseable JSON-object lines of ``path``; and whether anything else
-    (a torn last line, garbage) was found."""
-    if not path.exists():
-        return [], False
-    data = path.read_bytes()
-    pieces = data.split(b"\n")
-    damaged = bool(pieces[-1].strip())  # no trailing newline: torn last line
-    recs = []
-    for line in pieces[:-1]:
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            damaged = True
-            continue
-        if isinstance(rec, dict) and {"task", "method", "seed"} <= set(rec):
-            recs.append(rec)
-        else:
-            damaged = True
-    return recs, damaged
-
-
 def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The complete result records of a ``results.jsonl`` (torn / bad lines skipped);
     for a key stored more than once the last record wins."""
-    recs, _ = _parse_lines(Path(path))
+    recs, _ = parse_lines(Path(path))
     latest: dict[tuple[str, str, int], dict[str, Any]] = {}
     for r in recs:
         latest[(r["task"], r["method"], int(r["seed"]))] = r
     return list(latest.values())
 
 
-def _dumps(rec: dict[str, Any]) -> str:
-    return json.dumps(_json_safe(rec), sort_keys=True, allow_nan=False)
-
-
-def _rewrite_lines(path: Path, recs: Sequence[dict[str, Any]]) -> None:
-    atomic_write_text(path, "".join(_dumps(r) + "\n" for r in recs))
-
-
-def _append_line(path: Path, rec: dict[str, Any]) -> None:
-    """Append one complete JSON line, flushed and fsync-ed."""
-    line = (_dumps(rec) + "\n").encode("utf-8")
-    with open(path, "ab") as f:
-        f.write(line)
-        f.flush()
-        os.fsync(f.fileno())
-
-
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
-@contextlib.contextmanager
-def _out_lock(out: Path) -> Iterator[None]:
-    """Exclusive lock on OUT: two runs must not append to the same results."""
-    fd = os.open(out / _LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise RuntimeError(f"{out}: another monitoring run is using it") from None
-        yield
-    finally:
-        os.close(fd)
-
-
 # --------------------------------------------------------------------------- summary
-
-
-def _stats(values: Sequence[float]) -> dict[str, Any]:
-    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
-    if v.size == 0:
-        return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
 
 
 def summarize_results(
@@ -782,7 +705,7 @@ def summarize_results(
                 continue
             rs = [runs[s] for s in sorted(runs)]
             entry: dict[str, Any] = {
-                k: _stats([r[f] for r in rs]) for k, f in fields.items()
+                k: mean_std([r[f] for r in rs]) for k, f in fields.items()
             }
             for f in (
                 "positive_accuracy",
@@ -791,7 +714,7 @@ def summarize_results(
                 "seconds",
                 "n_states",
             ):
-                entry[f] = _stats([r.get(f) for r in rs])["mean"]
+                entry[f] = mean_std([r.get(f) for r in rs])["mean"]
             per_task[t][m] = entry
 
     table: dict[str, dict[str, Any]] = {}
@@ -827,22 +750,6 @@ def summarize_results(
     }
 
 
-def _pct(stat: dict[str, Any] | None) -> str:
-    if not stat or stat.get("mean") is None:
-        return "-"
-    return f"{100 * stat['mean']:.1f} ± {100 * (stat.get('std') or 0.0):.1f}"
-
-
-def _grid(rows: Sequence[Sequence[str]], header_rows: int) -> list[str]:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = [
-        "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
-        for r in rows
-    ]
-    lines.insert(header_rows, "  ".join("-" * w for w in widths))
-    return lines
-
-
 def format_tables(summary: dict[str, Any]) -> str:
     """Table 6.1 (methods x {normal, optimal} x {keyframe, continuous}, accuracies in
     % as mean ± std) and the per-task table, as plain text."""
@@ -857,12 +764,12 @@ def format_tables(summary: dict[str, Any]) -> str:
         cells = [m]
         for k in ("normal", "optimal"):
             for mode in MODES:
-                cells.append(_pct(table.get(m, {}).get(mode, {}).get(k)))
+                cells.append(pct(table.get(m, {}).get(mode, {}).get(k)))
         rows.append(cells)
     out = [
         "Table 6.1: monitoring accuracy (%) averaged over the tasks of each mode; "
         f"± std over {n_seeds} seed(s) of the task average",
-        *_grid(rows, 2),
+        *text_grid(rows, 2),
         "",
         "Per task: accuracy (%) mean ± std over seeds (n = seeds)",
     ]
@@ -876,8 +783,8 @@ def format_tables(summary: dict[str, Any]) -> str:
                 [
                     t["task"],
                     m,
-                    _pct(e["normal"]),
-                    _pct(e["optimal"]),
+                    pct(e["normal"]),
+                    pct(e["optimal"]),
                     str(e["normal"]["n"]),
                     "-"
                     if e["positive_accuracy"] is None
@@ -887,19 +794,11 @@ def format_tables(summary: dict[str, Any]) -> str:
                     else f"{100 * e['near_miss_accuracy']:.1f}",
                 ]
             )
-    out += _grid(rows, 1)
+    out += text_grid(rows, 1)
     return "\n".join(out) + "\n"
 
 
 # --------------------------------------------------------------------------- plots
-
-
-def _save_figure(fig: Any, path: Path) -> None:
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def _method_colors(methods: Sequence[str]) -> dict[str, Any]:
@@ -963,7 +862,7 @@ def plot_task_bars(summary: dict[str, Any], path: Path, threshold: str) -> None:
     )
     n = len(summary["seeds"])
     fig.suptitle(f"Monitoring accuracy, {threshold} threshold ({n} seeds)")
-    _save_figure(fig, path)
+    save_figure(fig, path)
 
 
 def plot_ablation(summary: dict[str, Any], path: Path) -> None:
@@ -1016,7 +915,7 @@ def plot_ablation(summary: dict[str, Any], path: Path) -> None:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=8)
     fig.suptitle("Ablation study (average over tasks)")
-    _save_figure(fig, path)
+    save_figure(fig, path)
 
 
 def _latent_job(
@@ -1024,18 +923,20 @@ def _latent_job(
 ) -> dict[str, Any]:
     """Fit ``method`` with a 2-D latent on the training split of (task, seed) and
     encode every positive demo of the task (for Figure 6.5)."""
-    with _single_thread():
+    with single_thread():
         s2 = dc.replace(settings, latent_dim=2)
         split = split_indices(
             len(task.positives), len(task.near_misses), seed, task.name
         )
         train = [task.positives[i] for i in split["train"]]
         val = [task.positives[i] for i in split["val"]]
-        rep = _make_rep(method, task.mode, _derived_seed(seed, task.name, 2), s2)
+        rep = new_representation(
+            method, task.mode, derived_seed(seed, task.name, 2), s2
+        )
         # Only the final goal HMM can fail here, after the representation is fitted;
         # the plot needs the representation only.
         with contextlib.suppress(ValueError, RuntimeError):
-            _fit_representation(rep, train, val, _derived_seed(seed, task.name, 3), s2)
+            fit_representation(rep, train, val, derived_seed(seed, task.name, 3), s2)
         zs = rep.transform_demos(task.positives)
     return {"task": task.name, "method": method, "latents": zs}
 
@@ -1107,22 +1008,10 @@ def plot_latent(
     if sc is not None:
         fig.colorbar(sc, ax=axes, label="position in demonstration", shrink=0.8)
     fig.suptitle(f"2-D latent space, seed {seed}")
-    _save_figure(fig, path)
+    save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- driver
-
-
-def _resolve_seeds(seeds: int | Sequence[int], first_seed: int = 0) -> list[int]:
-    if isinstance(seeds, (int, np.integer)):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {seeds}")
-        out = list(range(int(first_seed), int(first_seed) + int(seeds)))
-    else:
-        out = sorted({int(s) for s in seeds})
-    if not out or out[0] < 0:
-        raise ValueError(f"seeds must be non-negative, got {seeds}")
-    return out
 
 
 def _job_cost(spec: JobSpec, mode: str) -> tuple[int, int]:
@@ -1194,7 +1083,7 @@ def run_monitoring(
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     backend = choose_backend(backend, int(jobs), address)
     method_list = expand_methods(methods, ablation)
-    seed_list = _resolve_seeds(seeds, first_seed)
+    seed_list = resolve_seeds(seeds, first_seed)
     settings = MonitoringSettings(
         epochs=ThesisModelConfig().epochs if epochs is None else int(epochs),
         eval_every=int(eval_every),
@@ -1219,10 +1108,10 @@ def run_monitoring(
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     results_path = out_dir / RESULTS_FILE
-    settings_dict = _json_safe(settings.to_dict())
+    settings_dict = json_safe(settings.to_dict())
     failed: list[dict[str, Any]] = []
-    with _out_lock(out_dir):
-        recs, damaged = _parse_lines(results_path)
+    with out_lock(out_dir, "monitoring"):
+        recs, damaged = parse_lines(results_path)
         if damaged:
             warnings.warn(
                 f"{results_path}: dropped torn or unreadable lines",
@@ -1236,7 +1125,7 @@ def run_monitoring(
                 if (r["task"], r["method"], int(r["seed"])) not in wanted
             ]
         if damaged or force:
-            _rewrite_lines(results_path, recs)
+            rewrite_lines(results_path, recs)
         done: set[tuple[str, str, int]] = set()
         for r in recs:
             key = (r["task"], r["method"], int(r["seed"]))
@@ -1293,9 +1182,9 @@ def run_monitoring(
                     }
                 if rec.get("error"):
                     failed.append(rec)
-                    _append_line(out_dir / ERRORS_FILE, rec)
+                    append_line(out_dir / ERRORS_FILE, rec)
                 else:
-                    _append_line(results_path, rec)
+                    append_line(results_path, rec)
                     computed += 1
         for rec in failed:
             warnings.warn(
@@ -1347,7 +1236,7 @@ def run_monitoring(
             ],
             "seconds": time.perf_counter() - t_start,
         }
-        summary = _json_safe(summary)
+        summary = json_safe(summary)
         atomic_write_text(
             out_dir / SUMMARY_FILE,
             json.dumps(summary, indent=2, allow_nan=False) + "\n",

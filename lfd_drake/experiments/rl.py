@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import dataclasses as dc
 import json
-import os
 import sys
 import time
 import traceback
@@ -46,6 +45,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from lfd_drake.experiments.common import append_line, mean_std, parse_lines, save_figure
 
 __all__ = [
     "RlSettings",
@@ -376,13 +377,6 @@ def _run_job(
 # --------------------------------------------------------------------------- summary
 
 
-def _stats(values: Sequence[float | None]) -> dict[str, Any]:
-    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
-    if v.size == 0:
-        return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
-
-
 def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict:
     """Per method: greedy success ratio per checkpoint (mean / std over runs,
     ``ddof = 0``), initial / final success, monitoring accuracy during RL."""
@@ -401,12 +395,12 @@ def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict
             "greedy_return_mean": np.mean(
                 [r["greedy_return"] for r in rs], axis=0
             ).tolist(),
-            "initial_success": _stats([r["initial_success"] for r in rs]),
-            "final_success": _stats([r["final_success"] for r in rs]),
-            "monitoring_accuracy_during_rl": _stats(
+            "initial_success": mean_std([r["initial_success"] for r in rs]),
+            "final_success": mean_std([r["final_success"] for r in rs]),
+            "monitoring_accuracy_during_rl": mean_std(
                 [r["monitoring_accuracy_during_rl"] for r in rs]
             ),
-            "seconds": _stats([r["seconds"] for r in rs]),
+            "seconds": mean_std([r["seconds"] for r in rs]),
         }
     return out
 
@@ -443,16 +437,6 @@ def format_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _save_fig(fig: Any, path: Path) -> None:
-    import io
-
-    from lfd_drake.fileio import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    atomic_write_bytes(path, buf.getvalue(), overwrite=True)
-
-
 def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
     """Greedy success ratio over episodes with a +-1 std band per method."""
     import matplotlib
@@ -478,7 +462,7 @@ def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -502,7 +486,7 @@ def plot_monitoring(summary: dict[str, Any], path: Path, title: str) -> None:
     ax.set_ylabel("monitoring accuracy during RL")
     ax.set_title(title)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -534,7 +518,7 @@ def plot_lid_angles(rec: dict[str, Any], path: Path, title: str) -> bool:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return True
 
@@ -555,29 +539,6 @@ def _camera_view(settings: RlSettings, seed: int, path: Path) -> Path:
 
 
 # --------------------------------------------------------------------------- runs
-
-
-def _read_results(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a torn last line
-        if isinstance(rec, dict) and "method" in rec and "seed" in rec:
-            out.append(rec)
-    return out
-
-
-def _append_line(path: Path, rec: dict[str, Any]) -> None:
-    from lfd_drake.experiments.monitoring import _dumps
-
-    with open(path, "ab") as f:
-        f.write((_dumps(rec) + "\n").encode())
-        f.flush()
-        os.fsync(f.fileno())
 
 
 def run_rl_experiment(
@@ -621,7 +582,7 @@ def run_rl_experiment(
     want = dc.asdict(settings)
     done = {
         (r["method"], int(r["seed"])): r
-        for r in _read_results(results)
+        for r in parse_lines(results, keys=("method", "seed"))[0]
         if not r.get("error") and r.get("settings") == want
     }
     seeds = list(range(first_seed, first_seed + int(runs)))
@@ -658,7 +619,7 @@ def run_rl_experiment(
                 "error": res.error,
                 "traceback": (res.traceback or [])[-6:],
             }
-        _append_line(results, rec)
+        append_line(results, rec)
         if rec.get("error"):
             errors.append(rec)
         else:
@@ -853,7 +814,7 @@ def scripted_reference_main(args: argparse.Namespace, skill: str) -> int:
     ax.set_title(f"scripted {skill}")
     ax.grid(True)
     fig.tight_layout()
-    _save_fig(fig, out / "lid_angle.png")
+    save_figure(fig, out / "lid_angle.png", dpi=100)
     plt.close(fig)
     final = result.final_opening[args.object]
     moved = result.object_displacement[args.object]

@@ -108,29 +108,30 @@ from typing import Any
 
 import numpy as np
 
-from lfd_drake.execution import add_backend_arguments, backend_options
+from lfd_drake.execution import add_backend_arguments, backend_options, single_thread
+from lfd_drake.experiments.common import (
+    append_line,
+    derived_seed,
+    json_safe,
+    mean_std,
+    out_lock,
+    parse_lines,
+    pct,
+    resolve_seeds,
+    rewrite_lines,
+    save_figure,
+    seed_stream,
+    text_grid,
+)
 from lfd_drake.experiments.monitoring import (
     MODES,
     MonitoringSettings,
     TaskData,
-    _append_line,
-    _derived_seed,
-    _fit_representation,
-    _goal_hmm,
-    _grid,
-    _json_safe,
-    _make_rep,
-    _out_lock,
-    _parse_lines,
-    _pct,
-    _resolve_seeds,
-    _rewrite_lines,
-    _save_figure,
-    _single_thread,
-    _stats,
-    _stream,
     add_training_arguments,
+    fit_representation,
     load_tasks,
+    new_goal_hmm,
+    new_representation,
     split_indices,
 )
 from lfd_drake.fileio import atomic_write_text
@@ -203,18 +204,11 @@ DOMAIN_VERSION = 2
 
 
 @dc.dataclass(frozen=True)
-class TransferSettings:
+class TransferSettings(MonitoringSettings):
     """Settings every result depends on (stored with each record; a re-run reuses a
-    record only if they match)."""
+    record only if they match): the monitoring experiment's (training epochs,
+    validation period, latent size, HMM restarts, ...) and the transfer arms'."""
 
-    #: Training (and fine-tuning) epochs of the thesis model (thesis 5.1: 400).
-    epochs: int = 400
-    #: Validation accuracy every this many epochs (and after the last).
-    eval_every: int = 50
-    latent_dim: int = 8
-    hmm_restarts: int = 3
-    val_hmm_restarts: int | None = None
-    only_agreeing: bool = False
     #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2).
     lr_scale: float = FINE_TUNE_LR_SCALE
     #: Goal HMM of the domain arm (one of :data:`DOMAIN_HMMS`). Not in
@@ -227,6 +221,7 @@ class TransferSettings:
     object_hmm: str = "combined"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.lr_scale > 0:
             raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
         if self.object_hmm not in OBJECT_HMMS:
@@ -237,24 +232,15 @@ class TransferSettings:
             raise ValueError(
                 f"domain_hmm must be one of {DOMAIN_HMMS}, got {self.domain_hmm!r}"
             )
-        self.monitoring()  # validates the rest
 
     def monitoring(self) -> MonitoringSettings:
         """The monitoring experiment's settings with the same values."""
         return MonitoringSettings(
-            epochs=self.epochs,
-            eval_every=self.eval_every,
-            latent_dim=self.latent_dim,
-            hmm_restarts=self.hmm_restarts,
-            val_hmm_restarts=self.val_hmm_restarts,
-            only_agreeing=self.only_agreeing,
+            **{f.name: getattr(self, f.name) for f in dc.fields(MonitoringSettings)}
         )
 
     def to_dict(self) -> dict[str, Any]:
-        d = dc.asdict(self)
-        del d["domain_hmm"]
-        del d["object_hmm"]
-        d["split"] = self.monitoring().to_dict()["split"]
+        d = {**self.monitoring().to_dict(), "lr_scale": self.lr_scale}
         d["record_version"] = RECORD_VERSION
         return d
 
@@ -340,7 +326,7 @@ def target_split(task: TaskData, seed: int) -> dict[str, np.ndarray]:
     """The monitoring split of (task, seed) plus ``order``: the training indices in
     the seeded order the limits take them in (``order[:limit]``)."""
     split = split_indices(len(task.positives), len(task.near_misses), seed, task.name)
-    perm = _stream(seed, task.name, _LIMIT_STREAM).permutation(split["train"].size)
+    perm = seed_stream(seed, task.name, _LIMIT_STREAM).permutation(split["train"].size)
     return {**split, "order": split["train"][perm]}
 
 
@@ -377,9 +363,11 @@ def _pretrain_source(
     )
     train = [source.positives[i] for i in split["train"]]
     val = [source.positives[i] for i in split["val"]]
-    rep = _make_rep("ours", source.mode, _derived_seed(seed, source.name, 2), ms)
-    rep, hmm, info = _fit_representation(
-        rep, train, val, _derived_seed(seed, source.name, 3), ms
+    rep = new_representation(
+        "ours", source.mode, derived_seed(seed, source.name, 2), ms
+    )
+    rep, hmm, info = fit_representation(
+        rep, train, val, derived_seed(seed, source.name, 3), ms
     )
     out = {
         "source_best_epoch": info["best_epoch"],
@@ -479,15 +467,15 @@ def run_transfer_job(
     ms = settings.monitoring()
     out = []
     try:
-        with _single_thread(), warnings.catch_warnings():
+        with single_thread(), warnings.catch_warnings():
             # Few target frames make the HMM fall back to fewer states (a warning).
             warnings.simplefilter("ignore", RuntimeWarning)
             split = target_split(target, job.seed)
             val = [target.positives[i] for i in split["val"]]
             test = [target.positives[i] for i in split["test"]]
             nm = [target.near_misses[i] for i in split["near_miss"]]
-            model_seed = _derived_seed(job.seed, target.name, 2)
-            hmm_seed = _derived_seed(job.seed, target.name, 3)
+            model_seed = derived_seed(job.seed, target.name, 2)
+            hmm_seed = derived_seed(job.seed, target.name, 3)
             shared: dict[str, Any] = {}
             source_model = None
             if job.arm == "skill":
@@ -536,18 +524,18 @@ def run_transfer_job(
                     )
                     hmm = source_hmm
                 else:
-                    rep = _make_rep("ours", target.mode, model_seed, ms)
+                    rep = new_representation("ours", target.mode, model_seed, ms)
                     if job.arm == "skill":
                         rep = skill_transfer_model(
                             source_model, rep.config, lr_scale=settings.lr_scale
                         )
                     elif job.arm == "object":
                         train = object_transfer_demos(src_train, tgt_train)
-                    rep, hmm, info = _fit_representation(rep, train, val, hmm_seed, ms)
+                    rep, hmm, info = fit_representation(rep, train, val, hmm_seed, ms)
                     extra["lr"] = float(rep.config.lr)
                 if settings.refits_goal_hmm(job.arm):
                     t1 = time.perf_counter()
-                    hmm = _goal_hmm(hmm_seed, settings.hmm_restarts).fit(
+                    hmm = new_goal_hmm(hmm_seed, settings.hmm_restarts).fit(
                         rep.transform_demos(tgt_train)
                     )
                     extra["hmm_seconds"] = time.perf_counter() - t1
@@ -641,8 +629,8 @@ def summarize_transfer(
             w = [got[(tgt, method, s, k)]["accuracy"] for s in both]
             wo = [got[(tgt, scratch_method, s, k)]["accuracy"] for s in both]
             cell: dict[str, Any] = {
-                "with": _stats(w),
-                "without": _stats(wo),
+                "with": mean_std(w),
+                "without": mean_std(wo),
                 "seeds": both,
                 "n_target_train": (
                     got[(tgt, scratch_method, both[0], k)]["n_target_train"]
@@ -722,7 +710,7 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                     *(str(by_lim[lim].get("untested", 0)) for lim in limits),
                 ]
             )
-        out += ["", *_grid(rows, 1)]
+        out += ["", *text_grid(rows, 1)]
     out += ["", "Per pair: accuracy (%) mean ± std over seeds"]
     rows = [
         [
@@ -747,14 +735,14 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                     p["mode"],
                     lim,
                     str(c["with"]["n"]),
-                    _pct(c["without"]),
-                    _pct(c["with"]),
+                    pct(c["without"]),
+                    pct(c["with"]),
                     "-" if t is None else f"{100 * t['diff']:+.1f}",
                     "-" if t is None or t["p_value"] is None else f"{t['p_value']:.3f}",
                     "" if t is None or t["effect"] == "none" else t["effect"],
                 ]
             )
-    out += _grid(rows, 1)
+    out += text_grid(rows, 1)
     return "\n".join(out) + "\n"
 
 
@@ -826,7 +814,7 @@ def plot_transfer(summary: dict[str, Any], path: Path) -> None:
         f"Transfer, {summary['title']}: accuracy at target data limits "
         f"({len(summary['seeds'])} seeds)"
     )
-    _save_figure(fig, path)
+    save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- driver
@@ -924,7 +912,7 @@ def run_transfer(
             f"unknown test {test!r}; expected {sorted(SIGNIFICANCE_TESTS)}"
         )
     limit_list = parse_limits(limits if isinstance(limits, str) else list(limits))
-    seed_list = _resolve_seeds(seeds, first_seed)
+    seed_list = resolve_seeds(seeds, first_seed)
     settings = TransferSettings(
         epochs=400 if epochs is None else int(epochs),
         eval_every=int(eval_every),
@@ -994,16 +982,16 @@ def run_transfer(
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     results_path = out_dir / RESULTS_FILE
-    settings_dict = _json_safe(settings.to_dict())
-    domain_dict = _json_safe(settings.domain_dict())
-    object_dict = _json_safe(settings.object_dict())
+    settings_dict = json_safe(settings.to_dict())
+    domain_dict = json_safe(settings.domain_dict())
+    object_dict = json_safe(settings.object_dict())
     failed: list[dict[str, Any]] = []
     computed = 0
     summaries: dict[str, dict[str, Any]] = {}
     # summary_only: no lock (a run may be appending), nothing rewritten or run.
-    lock = contextlib.nullcontext() if summary_only else _out_lock(out_dir)
+    lock = contextlib.nullcontext() if summary_only else out_lock(out_dir, "transfer")
     with lock:
-        recs, damaged = _parse_lines(results_path)
+        recs, damaged = parse_lines(results_path)
         if damaged and not summary_only:
             warnings.warn(
                 f"{results_path}: dropped torn or unreadable lines",
@@ -1013,7 +1001,7 @@ def run_transfer(
         if force and not summary_only:
             recs = [r for r in recs if _rec_key(r) not in wanted]
         if (damaged or force) and not summary_only:
-            _rewrite_lines(results_path, recs)
+            rewrite_lines(results_path, recs)
         done: set[tuple[str, str, int, int]] = set()
         for r in recs:
             key = _rec_key(r)
@@ -1102,9 +1090,9 @@ def run_transfer(
                     for rec in got:
                         if rec.get("error"):
                             failed.append(rec)
-                            _append_line(out_dir / ERRORS_FILE, rec)
+                            append_line(out_dir / ERRORS_FILE, rec)
                         else:
-                            _append_line(results_path, rec)
+                            append_line(results_path, rec)
                             computed += 1
                             bar.update(1)
             finally:
@@ -1116,7 +1104,7 @@ def run_transfer(
                 RuntimeWarning,
                 stacklevel=2,
             )
-        recs, _ = _parse_lines(results_path)
+        recs, _ = parse_lines(results_path)
         latest = {_rec_key(r): r for r in recs if _rec_key(r) in wanted}
         mode_of = {t.name: t.mode for t in tasks}
         for s in chosen:
@@ -1157,7 +1145,7 @@ def run_transfer(
                 ],
                 "seconds": time.perf_counter() - t_start,
             }
-            summary = _json_safe(summary)
+            summary = json_safe(summary)
             atomic_write_text(
                 out_dir / f"summary_{s}.json",
                 json.dumps(summary, indent=2, allow_nan=False) + "\n",

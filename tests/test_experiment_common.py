@@ -1,0 +1,85 @@
+"""The experiments' shared plumbing: seeds, result lines, the OUT lock."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lfd_drake.experiments.common import (
+    append_line,
+    derived_seed,
+    dumps,
+    mean_std,
+    out_lock,
+    parse_lines,
+    pct,
+    resolve_seeds,
+    rewrite_lines,
+    seed_stream,
+    text_grid,
+)
+
+
+def test_seeds_are_the_ones_stored_records_were_made_with():
+    # Values of the code these helpers came from (monitoring._derived_seed /
+    # _stream before they moved): the records in users' OUT directories carry
+    # them as model_seed / hmm_seed and the limit order.
+    assert derived_seed(3, "box1_open_keyframe", 2) == 404046609
+    assert derived_seed(0, "drawer_close_keyframe", 3) == 603702823
+    assert seed_stream(7, "sqr1_open_keyframe", 4).permutation(10).tolist() == [
+        6, 4, 3, 2, 9, 1, 8, 0, 5, 7,
+    ]  # fmt: skip
+    assert derived_seed(3, "box1_open_keyframe", 3) != derived_seed(
+        3, "box1_open_keyframe", 2
+    )
+    with pytest.raises(ValueError, match="seeds must be >= 0"):
+        seed_stream(-1, "t", 0)
+    assert resolve_seeds(3, first_seed=5) == [5, 6, 7]
+    assert resolve_seeds([4, 1, 4]) == [1, 4]
+    with pytest.raises(ValueError, match=">= 1"):
+        resolve_seeds(0)
+
+
+def test_result_lines_survive_a_torn_line_and_keep_nan_out(tmp_path):
+    path = tmp_path / "results.jsonl"
+    rec = {"task": "t", "method": "m", "seed": np.int64(2), "acc": float("nan")}
+    append_line(path, rec)
+    append_line(path, {**rec, "seed": 3, "acc": np.float32(0.5)})
+    line = dumps(rec)
+    assert json.loads(line)["acc"] is None and json.loads(line)["seed"] == 2
+    with open(path, "ab") as f:
+        f.write(b'{"task": "t", "method": "m", "se')  # killed mid-write
+    recs, damaged = parse_lines(path)
+    assert damaged and [r["seed"] for r in recs] == [2, 3]
+    assert recs[1]["acc"] == 0.5
+    # A line without the keys asked for counts as damage, not as a record.
+    assert parse_lines(path, keys=("method", "seed", "limit")) == ([], True)
+    rewrite_lines(path, recs)
+    assert parse_lines(path) == (recs, False)
+
+
+def test_out_lock_refuses_a_second_run_of_the_same_experiment(tmp_path):
+    with out_lock(tmp_path, "transfer"):
+        with (
+            pytest.raises(RuntimeError, match="another transfer run"),
+            out_lock(tmp_path, "transfer"),
+        ):
+            pass
+        with out_lock(tmp_path, "monitoring"):  # another experiment's lock
+            pass
+    with out_lock(tmp_path, "transfer"):  # released
+        pass
+
+
+def test_mean_std_pct_and_grid():
+    s = mean_std([0.5, None, 1.0])
+    assert (
+        s["n"] == 2 and math.isclose(s["mean"], 0.75) and math.isclose(s["std"], 0.25)
+    )
+    assert mean_std([None]) == {"mean": None, "std": None, "n": 0}
+    assert pct(s) == "75.0 ± 25.0" and pct(None) == "-"
+    lines = text_grid([["a", "bb"], ["ccc", "d"]], 1)
+    assert lines == ["a    bb", "---  --", "ccc  d"]
