@@ -130,6 +130,30 @@ def test_target_split_is_the_monitoring_split_with_nested_limits(tasks):
     assert len(orders) > 1
 
 
+def test_settings_are_the_monitoring_settings_plus_the_transfer_arms():
+    st = TransferSettings(epochs=60, eval_every=20, val_hmm_restarts=1, lr_scale=0.3)
+    assert isinstance(st, MonitoringSettings)
+    assert st.monitoring() == MonitoringSettings(
+        epochs=60, eval_every=20, val_hmm_restarts=1
+    )
+    # The stored form every record carries (and a re-run compares) is unchanged.
+    assert TransferSettings().to_dict() == {
+        "epochs": 400,
+        "eval_every": 50,
+        "latent_dim": 8,
+        "hmm_restarts": 3,
+        "val_hmm_restarts": None,
+        "only_agreeing": False,
+        "lr_scale": 0.2,
+        "split": [0.5, 0.25, 0.25],
+        "record_version": 1,
+    }
+    with pytest.raises(ValueError, match="eval_every"):
+        TransferSettings(eval_every=0)  # the monitoring checks still apply
+    with pytest.raises(ValueError, match="lr_scale"):
+        TransferSettings(lr_scale=0.0)
+
+
 def test_make_pairs(tasks):
     ts = list(tasks.values())
     assert make_pairs(ts, "skill") == [
