@@ -487,16 +487,18 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     assert len(idx) == 2 and t["n_target_train"] == 2 and t["n_train"] > 2
     st = TransferSettings(**SETTINGS, object_hmm="target")
     assert st.to_dict() == TransferSettings(**SETTINGS).to_dict()
-    # A run of the other variant refuses the stored object records; old records
-    # without object_settings count as "combined".
+    assert TransferSettings().object_hmm == "target"  # the default
+    # A run of the other variant refuses the stored object records, naming the
+    # option that reads them; old records without object_settings count as
+    # "combined".
     out = tmp_path / "out"
     sets = f"{src.name},{tgt.name}"
-    run_transfer(data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS)
-    with pytest.raises(ValueError, match="other settings"):
-        run_transfer(
-            data_dir, "object", "2", seeds=1, out=out, sets=sets,
-            object_hmm="target", **SETTINGS,
-        )  # fmt: skip
+    run_transfer(
+        data_dir, "object", "2", seeds=1, out=out, sets=sets,
+        object_hmm="combined", **SETTINGS,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="other settings.*--object-hmm combined"):
+        run_transfer(data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS)
     lines = (out / RESULTS_FILE).read_text().splitlines()
     old = []
     for line in lines:
@@ -505,8 +507,9 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
         old.append(json.dumps(rec))
     (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
     again = run_transfer(
-        data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS
-    )
+        data_dir, "object", "2", seeds=1, out=out, sets=sets,
+        object_hmm="combined", **SETTINGS,
+    )  # fmt: skip
     assert again["object"]["run"]["computed"] == 0
     with pytest.raises(ValueError, match="object_hmm"):
         TransferSettings(object_hmm="source")

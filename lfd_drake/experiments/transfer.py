@@ -39,10 +39,14 @@ Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
    * ``object``: the model is trained from scratch on the union of the source's
      training split and the limited target demos
      (:func:`~lfd_drake.learning.transfer.object_transfer_demos`), epoch selection
-     on the target's validation positives; the goal HMM is fitted on the union's
-     latents too (the thesis trains "the model on the combined data": one skill, two
-     objects); ``object_hmm="target"`` (``--object-hmm target``) fits it on the
-     limited target demos' latents only, so that its threshold is the target's.
+     on the target's validation positives (the thesis trains "the model on the
+     combined data": one skill, two objects); the goal HMM, which monitors the
+     target object, is fitted on the limited target demos' latents
+     (``object_hmm="target"``, the default), or on the union's
+     (``object_hmm="combined"``, ``--object-hmm combined``: its threshold and
+     terminal states are then mostly the source object's; measured on box1 / box2 /
+     sqr1 at 2 demos, 5 seeds: 2 positive / 1 negative pairs against 2 / 0 for
+     ``target``, which at 20 seeds has 7 / 0 of 12 and every pair's mean higher).
    * ``domain`` (perceptual domain adaptation, 8.3; pairs: every task that has
      target-domain features, by default ``rgb``, the ImageNet-CNN features of the
      unsegmented colour image from ``lfd-drake dataset features``): the source
@@ -190,8 +194,8 @@ _LIMIT_STREAM = 4
 #: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
 #: adapted latents of the limited target-domain training demos.
 DOMAIN_HMMS: tuple[str, ...] = ("source", "refit")
-#: Goal HMM of the object arm: fitted on the union's latents (``combined``, the
-#: default) or on the limited target demos' latents only (``target``).
+#: Goal HMM of the object arm: fitted on the limited target demos' latents
+#: (``target``, the default) or on the union's (``combined``).
 OBJECT_HMMS: tuple[str, ...] = ("combined", "target")
 #: Version of the domain adaptation (stored in domain records' ``domain_settings``;
 #: a re-run refuses records of another version). 1: target std floored at 1e-8 x
@@ -217,8 +221,8 @@ class TransferSettings(MonitoringSettings):
     domain_hmm: str = "source"
     #: Goal HMM of the object arm (one of :data:`OBJECT_HMMS`). Not in
     #: :meth:`to_dict` either; stored in the object records' ``object_settings``
-    #: (records without it are ``combined``).
-    object_hmm: str = "combined"
+    #: (records without it are ``combined``, the default before ``target``).
+    object_hmm: str = "target"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -860,7 +864,7 @@ def run_transfer(
     lr_scale: float = FINE_TUNE_LR_SCALE,
     domain_features: str = DOMAIN_FEATURES,
     domain_hmm: str = "source",
-    object_hmm: str = "combined",
+    object_hmm: str = "target",
     only_agreeing: bool = False,
     test: str = "welch",
     alpha: float = 0.05,
@@ -881,7 +885,8 @@ def run_transfer(
     ``lfd-drake dataset features``; sets without it are left out).
     ``domain_hmm``: the domain arm's goal HMM, ``source`` or ``refit`` (see the
     module docstring). ``object_hmm``: the object arm's goal HMM, fitted on the
-    union's latents (``combined``) or on the limited target demos' (``target``).
+    limited target demos' latents (``target``, default) or on the union's
+    (``combined``).
     ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
     ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
     :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them.
@@ -1034,9 +1039,16 @@ def run_transfer(
                 stored, now = r.get("settings"), settings_dict
                 if not arm_ok:
                     stored, now = arm_stored, arm_now
+                hint = ""
+                if (
+                    isinstance(arm_stored, dict)
+                    and r.get("settings") == settings_dict
+                    and {**arm_stored, "hmm": arm_now["hmm"]} == arm_now
+                ):  # only the goal-HMM variant differs
+                    hint = f" (--{arm}-hmm {arm_stored['hmm']} reads them)"
                 raise ValueError(
                     f"{results_path} holds {key} computed with other {what} "
-                    f"(stored {stored}; now {now}); pass force "
+                    f"(stored {stored}; now {now}){hint}; pass force "
                     "(--force) to recompute or use another output directory"
                 )
             done.add(key)
@@ -1282,11 +1294,11 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--object-hmm",
-        default="combined",
+        default="target",
         choices=OBJECT_HMMS,
-        help="goal HMM of --setting object: fitted on the latents of the source + "
-        "limited target demos the model trains on (combined), or on the limited "
-        "target demos' only (target); default %(default)s",
+        help="goal HMM of --setting object: fitted on the limited target demos' "
+        "latents (target), or on those of the source + limited target demos the "
+        "model trains on (combined); default %(default)s",
     )
     p.add_argument(
         "--test",
