@@ -773,6 +773,20 @@ def plot_transfer(summary: dict[str, Any], path: Path) -> None:
     fig = Figure(figsize=(4.2 * ncol, 3.4 * nrow + 0.6), layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False)
     limits = summary["limits"]
+    # Seeds per limit (the most any arm of any pair has there): when they differ,
+    # each tick says its own.
+    n_at = {
+        lim: max(
+            (
+                int(p["limits"][lim][arm]["n"] or 0)
+                for p in summary["pairs"]
+                for arm in ("with", "without")
+            ),
+            default=0,
+        )
+        for lim in limits
+    }
+    same_n = len(set(n_at.values())) <= 1
     colors = [("#9ecae1", "#08519c"), ("#fcae91", "#a50f15")]
     for ax, key in zip(axes.flat, keys, strict=False):
         ps = sorted(groups[key], key=lambda p: p["target"])
@@ -804,19 +818,29 @@ def plot_transfer(summary: dict[str, Any], path: Path) -> None:
                         ha="center",
                         fontsize=10,
                     )
-        ax.set_xticks(x, ["No limit" if lim == "all" else lim for lim in limits])
+        ticks = ["No limit" if lim == "all" else lim for lim in limits]
+        if not same_n:
+            ticks = [
+                f"{t}\n(n={n_at[lim]})" for t, lim in zip(ticks, limits, strict=True)
+            ]
+        ax.set_xticks(x, ticks)
         ax.set_ylim(0, 105)
         ax.grid(axis="y", alpha=0.3)
         names = sorted({_short(t) for t in key[1]})
         ax.set_title(f"{' / '.join(names)} ({key[0]})", fontsize=9)
-        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2)
+        ax.legend(
+            fontsize=6,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.1 if same_n else -0.2),
+            ncols=2,
+        )
     for ax in list(axes.flat)[len(keys) :]:
         ax.set_visible(False)
     for ax in axes[:, 0]:
         ax.set_ylabel("accuracy (%)")
     fig.suptitle(
         f"Transfer, {summary['title']}: accuracy at target data limits "
-        f"({len(summary['seeds'])} seeds)"
+        + (f"({len(summary['seeds'])} seeds)" if same_n else "(n: seeds per limit)")
     )
     save_figure(fig, path)
 
