@@ -1330,10 +1330,9 @@ def plot_lid_angles(
     )
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    from lfd_drake.fileio import atomic_open
+    from lfd_drake.fileio import save_figure
 
-    with atomic_open(out) as f:
-        fig.savefig(f, format="png", dpi=100)
+    save_figure(fig, out, dpi=100, tight=False)
     plt.close(fig)
     final = {
         label: float(np.mean([d.lid_angle_true[-1] for d in demos if d.label == label]))

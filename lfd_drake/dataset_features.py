@@ -60,7 +60,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from lfd_drake.fileio import atomic_open
+from lfd_drake.fileio import atomic_open, save_figure
 from lfd_drake.perception.evaluate import StaticCameraRig
 
 __all__ = [
@@ -588,8 +588,7 @@ def compare_features(
     axes[0].set_ylabel("monitoring accuracy (%)")
     axes[1].legend(loc="upper right", fontsize=8, ncol=3)
     fig.tight_layout()
-    with atomic_open(out / "fig6_3_features.png") as f:
-        fig.savefig(f, format="png", dpi=110)
+    save_figure(fig, out / "fig6_3_features.png", dpi=110, tight=False)
     plt.close(fig)
     result = {
         "mode": mode,

@@ -11,11 +11,12 @@ truncated one. An existing file is replaced only when ``overwrite`` is true.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 
 def _umask() -> int:
@@ -65,3 +66,13 @@ def atomic_write_text(
 ) -> None:
     """Writes UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_open`)."""
     atomic_write_bytes(path, text.encode("utf-8"), overwrite=overwrite)
+
+
+def save_figure(
+    fig: Any, path: str | os.PathLike[str], dpi: int = 120, *, tight: bool = True
+) -> None:
+    """A matplotlib figure as a PNG at ``path``, written atomically (replacing);
+    ``tight`` crops it to its artists (``bbox_inches="tight"``)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight" if tight else None)
+    atomic_write_bytes(path, buf.getvalue())

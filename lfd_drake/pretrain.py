@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.fileio import save_figure
 
 
 def RenderObjectClouds(
@@ -248,5 +249,5 @@ def _plot_losses(report: dict, path: Path) -> None:
     ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90, tight=False)
     plt.close(fig)

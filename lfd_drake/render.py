@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lfd_drake.fileio import save_figure
 from lfd_drake.scenario import LoadScenario, Scenario
 
 
@@ -109,8 +110,7 @@ def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
         fig.suptitle(title)
     fig.tight_layout()
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
+    save_figure(fig, out, dpi=90, tight=False)
     plt.close(fig)
     return out
 

@@ -83,3 +83,28 @@ def test_mean_std_pct_and_grid():
     assert pct(s) == "75.0 ± 25.0" and pct(None) == "-"
     lines = text_grid([["a", "bb"], ["ccc", "d"]], 1)
     assert lines == ["a    bb", "---  --", "ccc  d"]
+
+
+def test_save_figure_writes_a_png_atomically_and_crops_when_tight(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lfd_drake.experiments.common import save_figure as common_save_figure
+    from lfd_drake.fileio import save_figure
+
+    assert common_save_figure is save_figure  # one helper, re-exported
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], [0, 1])
+    path = tmp_path / "sub" / "fig.png"
+    path.parent.mkdir()
+    path.write_bytes(b"old")
+    save_figure(fig, path, dpi=50, tight=False)
+    full = plt.imread(path)
+    assert full.shape[:2] == (150, 200)  # 4 x 3 in at 50 dpi, uncropped
+    save_figure(fig, path, dpi=50)
+    tight = plt.imread(path)
+    assert tight.shape[0] < 150 and tight.shape[1] < 200
+    assert sorted(p.name for p in path.parent.iterdir()) == ["fig.png"]  # no temp
+    plt.close(fig)

@@ -14,14 +14,14 @@ Drake-free and cheap to import (numpy only; matplotlib figures come in built).
   :func:`json_safe` (NaN / inf become ``null``, numpy scalars plain numbers), and
   :func:`out_lock` (one run per OUT).
 - **Summaries and output.** :func:`mean_std`, :func:`pct`, :func:`text_grid`
-  (plain-text tables) and :func:`save_figure` (PNG written atomically).
+  (plain-text tables) and :func:`save_figure` (PNG written atomically; it lives in
+  :mod:`lfd_drake.fileio`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import io
 import json
 import math
 import os
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from lfd_drake.fileio import atomic_write_bytes, atomic_write_text
+from lfd_drake.fileio import atomic_write_text, save_figure
 
 __all__ = [
     "append_line",
@@ -191,10 +191,3 @@ def text_grid(rows: Sequence[Sequence[str]], header_rows: int) -> list[str]:
     ]
     lines.insert(header_rows, "  ".join("-" * w for w in widths))
     return lines
-
-
-def save_figure(fig: Any, path: Path, dpi: int = 120) -> None:
-    """A matplotlib figure as a PNG at ``path``, written atomically (replacing)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
