@@ -257,6 +257,51 @@ def test_skill_transfer_copies_encoder_and_decoder_and_fine_tunes_at_0_2x(tasks)
         skill_transfer_model(object(), cfg)
 
 
+def test_freeze_epochs_holds_the_copied_modules_then_fine_tunes(tasks):
+    source_demos = tasks["box1_open_keyframe"].positives[:4]
+    target_demos = tasks["box1_close_keyframe"].positives[:2]
+    source = ThesisModel(_config(1)).fit(source_demos)
+    src_state = {
+        name: {
+            k: v.clone() for k, v in getattr(source.network_, name).state_dict().items()
+        }
+        for name in ("encoder", "decoder")
+    }
+
+    def changed(model: ThesisModel, name: str) -> bool:
+        state = getattr(model.network_, name).state_dict()
+        return any(not torch.equal(v, src_state[name][k]) for k, v in state.items())
+
+    # Frozen for every epoch: the copied modules stay the source's, the NSP learns,
+    # and the latents are the source model's.
+    frozen = skill_transfer_model(source, _config(9), freeze_epochs=EPOCHS)
+    nsp0 = {k: v.clone() for k, v in frozen.network_.nsp.state_dict().items()}
+    frozen.fit(target_demos)
+    assert not changed(frozen, "encoder") and not changed(frozen, "decoder")
+    assert any(
+        not torch.equal(v, nsp0[k]) for k, v in frozen.network_.nsp.state_dict().items()
+    )
+    x = target_demos[0][0]
+    np.testing.assert_array_equal(frozen.transform(x), source.transform(x))
+    assert all(p.requires_grad for p in frozen.network_.parameters())
+    # Frozen for half the epochs: then fine-tuned, but not as the unfrozen copy is.
+    half = skill_transfer_model(source, _config(9), freeze_epochs=EPOCHS // 2).fit(
+        target_demos
+    )
+    full = skill_transfer_model(source, _config(9)).fit(target_demos)
+    assert changed(half, "encoder") and changed(full, "encoder")
+    assert not np.allclose(half.transform(x), full.transform(x))
+    assert full.history_ != half.history_
+    # The frozen epochs train the NSP exactly as a fully frozen run's first epochs.
+    np.testing.assert_allclose(
+        half.history_[: EPOCHS // 2], frozen.history_[: EPOCHS // 2], rtol=1e-6
+    )
+    with pytest.raises(ValueError, match="freeze_epochs"):
+        skill_transfer_model(source, _config(9), freeze_epochs=-1)
+    with pytest.raises(ValueError, match="freeze_epochs"):
+        TransferSettings(freeze_epochs=1.5)
+
+
 def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
     settings = TransferSettings(**SETTINGS)
     tgt, src = tasks["box2_open_keyframe"], tasks["box1_open_keyframe"]
@@ -513,6 +558,53 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     assert again["object"]["run"]["computed"] == 0
     with pytest.raises(ValueError, match="object_hmm"):
         TransferSettings(object_hmm="source")
+
+
+def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path):
+    out = tmp_path / "out"
+    sets = "box1_open_keyframe,box1_close_keyframe"
+    kw = dict(seeds=1, out=out, sets=sets, plots=False, **SETTINGS)
+    first = run_transfer(data_dir, "skill", "2", freeze_epochs=EPOCHS, **kw)
+    assert first["skill"]["skill_settings"] == {"freeze_epochs": EPOCHS}
+    recs = [json.loads(line) for line in (out / RESULTS_FILE).read_text().splitlines()]
+    skill = [r for r in recs if r["arm"] == "skill"]
+    assert len(skill) == 2 and all(r["error"] is None for r in skill)
+    assert all(r["skill_settings"] == {"freeze_epochs": EPOCHS} for r in skill)
+    assert all("skill_settings" not in r for r in recs if r["arm"] == "scratch")
+    # The thesis's procedure (the default) does not read them, and says which does.
+    with pytest.raises(ValueError, match=f"other settings.*--freeze-epochs {EPOCHS}"):
+        run_transfer(data_dir, "skill", "2", **kw)
+    # Records written before skill_settings existed froze nothing.
+    old = []
+    for r in recs:
+        r.pop("skill_settings", None)
+        old.append(json.dumps(r))
+    (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
+    again = run_transfer(data_dir, "skill", "2", **kw)
+    assert again["skill"]["run"]["computed"] == 0
+    assert again["skill"]["skill_settings"] == {"freeze_epochs": 0}
+    # The CLI option reaches the arm: it now refuses the thesis-procedure records.
+    parser = argparse.ArgumentParser()
+    add_experiment_parser(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(
+        [
+            "experiment", "transfer", "--setting", "skill", "--data", str(data_dir),
+            "--out", str(out), "--sets", sets, "--limits", "2", "--seeds", "1",
+            "--epochs", str(EPOCHS), "--eval-every", str(EVAL_EVERY),
+            "--hmm-restarts", "1", "--freeze-epochs", "5", "--json",
+        ]
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="--freeze-epochs 0 reads them"):
+        args.func(args)
+    # Records of other data name the fingerprints, not the (equal) settings.
+    lines = (out / RESULTS_FILE).read_text().splitlines()
+    rec = json.loads(lines[0])
+    rec["data_fingerprint"] = "f" * 16
+    (out / RESULTS_FILE).write_text("\n".join([json.dumps(rec), *lines[1:]]) + "\n")
+    with pytest.raises(ValueError, match="other data .stored {'data': 'ffff") as err:
+        run_transfer(data_dir, "skill", "2", **kw)
+    assert "still being recorded" in str(err.value)
+    assert "'epochs'" not in str(err.value)
 
 
 def test_experiment_resumes_and_cli(run, data_dir, capsys):

@@ -35,7 +35,11 @@ Protocol, for every pair, seed and target data limit (``all``, 10, 5, 2):
      fresh NSP (:func:`~lfd_drake.learning.transfer.skill_transfer_model`), which is
      fine-tuned on the limited target demos at ``lr_scale`` (0.2) x the learning rate
      for the same number of epochs, with the same epoch selection; the goal HMM is
-     fitted on the limited target demos' latents.
+     fitted on the limited target demos' latents. ``freeze_epochs``
+     (``--freeze-epochs K``) holds the copied Encoder and Decoder fixed for the
+     first K epochs (only the fresh NSP learns), then fine-tunes all modules;
+     K >= epochs keeps the copied Encoder as it is. 0, the thesis's procedure,
+     is the default.
    * ``object``: the model is trained from scratch on the union of the source's
      training split and the limited target demos
      (:func:`~lfd_drake.learning.transfer.object_transfer_demos`), epoch selection
@@ -223,11 +227,20 @@ class TransferSettings(MonitoringSettings):
     #: :meth:`to_dict` either; stored in the object records' ``object_settings``
     #: (records without it are ``combined``, the default before ``target``).
     object_hmm: str = "target"
+    #: Epochs the skill arm holds the copied Encoder / Decoder fixed before
+    #: fine-tuning them (0: the thesis's procedure). Not in :meth:`to_dict`;
+    #: stored in the skill records' ``skill_settings`` (records without it: 0).
+    freeze_epochs: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not self.lr_scale > 0:
             raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
+        if int(self.freeze_epochs) != self.freeze_epochs or self.freeze_epochs < 0:
+            raise ValueError(
+                f"freeze_epochs must be a non-negative integer, got "
+                f"{self.freeze_epochs}"
+            )
         if self.object_hmm not in OBJECT_HMMS:
             raise ValueError(
                 f"object_hmm must be one of {OBJECT_HMMS}, got {self.object_hmm!r}"
@@ -263,6 +276,10 @@ class TransferSettings(MonitoringSettings):
     def object_dict(self) -> dict[str, Any]:
         """The object arm's own settings (its records' ``object_settings``)."""
         return {"hmm": self.object_hmm}
+
+    def skill_dict(self) -> dict[str, Any]:
+        """The skill arm's own settings (its records' ``skill_settings``)."""
+        return {"freeze_epochs": int(self.freeze_epochs)}
 
 
 @dc.dataclass(frozen=True, order=True)
@@ -487,6 +504,7 @@ def run_transfer_job(
                 t0 = time.perf_counter()
                 source_model, shared = _pretrain_source(source, job.seed, ms)
                 shared["source_seconds"] = time.perf_counter() - t0
+                shared["skill_settings"] = settings.skill_dict()
             elif job.arm == "object":
                 assert source is not None
                 src_train, src_ids = _source_train(source, job.seed)
@@ -531,7 +549,10 @@ def run_transfer_job(
                     rep = new_representation("ours", target.mode, model_seed, ms)
                     if job.arm == "skill":
                         rep = skill_transfer_model(
-                            source_model, rep.config, lr_scale=settings.lr_scale
+                            source_model,
+                            rep.config,
+                            lr_scale=settings.lr_scale,
+                            freeze_epochs=settings.freeze_epochs,
                         )
                     elif job.arm == "object":
                         train = object_transfer_demos(src_train, tgt_train)
@@ -889,6 +910,7 @@ def run_transfer(
     domain_features: str = DOMAIN_FEATURES,
     domain_hmm: str = "source",
     object_hmm: str = "target",
+    freeze_epochs: int = 0,
     only_agreeing: bool = False,
     test: str = "welch",
     alpha: float = 0.05,
@@ -910,7 +932,8 @@ def run_transfer(
     ``domain_hmm``: the domain arm's goal HMM, ``source`` or ``refit`` (see the
     module docstring). ``object_hmm``: the object arm's goal HMM, fitted on the
     limited target demos' latents (``target``, default) or on the union's
-    (``combined``).
+    (``combined``). ``freeze_epochs``: epochs the skill arm holds the copied
+    Encoder / Decoder fixed before fine-tuning them (0, default: the thesis's).
     ``jobs`` / ``backend`` / ``address``: the workers, backend (``serial``,
     ``local``, ``ray``; default: ``local`` for ``jobs > 1``) and Ray cluster of
     :func:`lfd_drake.execution.iter_jobs`; the results do not depend on them.
@@ -952,6 +975,7 @@ def run_transfer(
         lr_scale=float(lr_scale),
         domain_hmm=str(domain_hmm),
         object_hmm=str(object_hmm),
+        freeze_epochs=int(freeze_epochs),
     )
     if isinstance(sets, str):
         sets = [s for s in sets.split(",") if s.strip()]
@@ -1014,6 +1038,7 @@ def run_transfer(
     settings_dict = json_safe(settings.to_dict())
     domain_dict = json_safe(settings.domain_dict())
     object_dict = json_safe(settings.object_dict())
+    skill_dict = json_safe(settings.skill_dict())
     failed: list[dict[str, Any]] = []
     computed = 0
     summaries: dict[str, dict[str, Any]] = {}
@@ -1039,15 +1064,19 @@ def run_transfer(
             arm, tgt, src, feats = wanted[key]
             fp = data[feats][tgt].fingerprint
             sfp = by_name[src].fingerprint if src else None
-            # Domain and object records also depend on their arm's own settings
-            # (records of the first adaptation code have none; object records
-            # without them fitted the goal HMM on the union).
+            # Domain, object and skill records also depend on their arm's own
+            # settings (records of the first adaptation code have none; object
+            # records without them fitted the goal HMM on the union; skill
+            # records without them froze nothing).
             arm_stored, arm_now = None, None
             if arm == "domain":
                 arm_stored, arm_now = r.get("domain_settings"), domain_dict
             elif arm == "object":
                 arm_stored = r.get("object_settings", {"hmm": "combined"})
                 arm_now = object_dict
+            elif arm == "skill":
+                arm_stored = r.get("skill_settings", {"freeze_epochs": 0})
+                arm_now = skill_dict
             arm_ok = arm_stored == arm_now
             if (
                 r.get("settings") != settings_dict
@@ -1055,21 +1084,30 @@ def run_transfer(
                 or r.get("data_fingerprint") != fp
                 or r.get("source_fingerprint") != sfp
             ):
-                what = (
-                    "data"
-                    if r.get("settings") == settings_dict and arm_ok
-                    else "settings"
-                )
+                same_settings = r.get("settings") == settings_dict
+                what = "data" if same_settings and arm_ok else "settings"
                 stored, now = r.get("settings"), settings_dict
-                if not arm_ok:
-                    stored, now = arm_stored, arm_now
                 hint = ""
-                if (
-                    isinstance(arm_stored, dict)
-                    and r.get("settings") == settings_dict
-                    and {**arm_stored, "hmm": arm_now["hmm"]} == arm_now
-                ):  # only the goal-HMM variant differs
-                    hint = f" (--{arm}-hmm {arm_stored['hmm']} reads them)"
+                if what == "data":
+                    stored = {
+                        "data": r.get("data_fingerprint"),
+                        "source": r.get("source_fingerprint"),
+                    }
+                    now = {"data": fp, "source": sfp}
+                    hint = (
+                        " (the sets changed since: re-recorded, or still being "
+                        "recorded when that run read them)"
+                    )
+                elif not arm_ok:
+                    stored, now = arm_stored, arm_now
+                    if same_settings and isinstance(arm_stored, dict):
+                        if "hmm" in arm_now and (
+                            {**arm_stored, "hmm": arm_now["hmm"]} == arm_now
+                        ):  # only the goal-HMM variant differs
+                            hint = f" (--{arm}-hmm {arm_stored['hmm']} reads them)"
+                        elif arm == "skill":
+                            k = arm_stored.get("freeze_epochs")
+                            hint = f" (--freeze-epochs {k} reads them)"
                 raise ValueError(
                     f"{results_path} holds {key} computed with other {what} "
                     f"(stored {stored}; now {now}){hint}; pass force "
@@ -1163,6 +1201,8 @@ def run_transfer(
                 summary["domain_settings"] = domain_dict
             if s == "object":
                 summary["object_settings"] = object_dict
+            if s == "skill":
+                summary["skill_settings"] = skill_dict
             summary["data_dir"] = str(data_dir)
             files = {"results": RESULTS_FILE, "table": f"table_{s}.txt"}
             if plots:
@@ -1228,6 +1268,7 @@ def transfer_main(args: argparse.Namespace) -> int:
             domain_features=args.domain_features,
             domain_hmm=args.domain_hmm,
             object_hmm=args.object_hmm,
+            freeze_epochs=args.freeze_epochs,
             only_agreeing=args.only_agreeing,
             test=args.test,
             alpha=args.alpha,
@@ -1323,6 +1364,15 @@ def register_transfer(experiment_subparsers: Any) -> argparse.ArgumentParser:
         help="goal HMM of --setting object: fitted on the limited target demos' "
         "latents (target), or on those of the source + limited target demos the "
         "model trains on (combined); default %(default)s",
+    )
+    p.add_argument(
+        "--freeze-epochs",
+        type=int,
+        default=0,
+        metavar="K",
+        help="--setting skill: hold the copied Encoder and Decoder fixed for the "
+        "first K epochs (only the fresh NSP learns), then fine-tune all modules; "
+        "K >= --epochs never changes them (default 0: the thesis's procedure)",
     )
     p.add_argument(
         "--test",

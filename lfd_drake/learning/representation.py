@@ -565,8 +565,10 @@ class ThesisModel:
         self.best_score_: float | None = None
         self.optimizer_: torch.optim.Optimizer | None = None
         # Set by from_pretrained_modules: fit() then keeps the copied weights and
-        # input standardization instead of re-initialising.
+        # input standardization instead of re-initialising, and holds the copied
+        # Encoder / Decoder fixed for the first ``_freeze_epochs`` epochs.
         self._warm_start = False
+        self._freeze_epochs = 0
 
     def __repr__(self) -> str:
         return f"ThesisModel({self.config!r})"
@@ -700,9 +702,21 @@ class ThesisModel:
         optimizer = self.make_optimizer()
         self.optimizer_ = optimizer
         term_names = ("L1", "L2", "L3", "L_C", "L_final")
+        # Warm-up of a transferred model: the copied modules get no gradient (Adam
+        # skips them, weight decay included) until epoch ``freeze``.
+        freeze = self._freeze_epochs if self._warm_start else 0
+        copied = [
+            p
+            for m in (net.encoder, net.decoder)
+            if m is not None
+            for p in m.parameters()
+        ]
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed + 1)  # dropout masks
             for epoch in range(cfg.epochs):
+                if epoch in (0, freeze):
+                    for param in copied:
+                        param.requires_grad_(epoch >= freeze)
                 net.train()
                 order = torch.randperm(n, generator=gen)
                 sums = dict.fromkeys(term_names, 0.0)
@@ -748,6 +762,8 @@ class ThesisModel:
                             self.best_score_ = score
                             self.best_epoch_ = epoch
                             best_state = copy.deepcopy(net.state_dict())
+        for param in copied:
+            param.requires_grad_(True)
         if best_state is not None:
             net.load_state_dict(best_state)
         elif cfg.epochs > 0:
@@ -808,6 +824,7 @@ class ThesisModel:
         source: ThesisModel,
         config: ThesisModelConfig | None = None,
         lr_scale: float = 0.2,
+        freeze_epochs: int = 0,
     ) -> ThesisModel:
         """A new model with ``source``'s Encoder and Decoder copied (thesis 8.1).
 
@@ -819,10 +836,20 @@ class ThesisModel:
         copied weights and the standardization and fine-tunes all modules.
         ``config`` defaults to the source's; its encoder / decoder / latent sizes must
         match the source's.
+
+        ``freeze_epochs``: the copied Encoder and Decoder are held fixed for the
+        first that many epochs of the following ``fit`` (only the fresh NSP learns;
+        the latent, and so the epoch selection's score, stays the copy's), then all
+        modules are fine-tuned. ``freeze_epochs >= config.epochs`` never changes
+        the copied modules. 0 (the thesis's procedure) fine-tunes from the start.
         """
         src_net = source._check_fitted()
         if not (math.isfinite(lr_scale) and lr_scale > 0):
             raise ValueError(f"lr_scale must be a positive number, got {lr_scale}")
+        if int(freeze_epochs) != freeze_epochs or freeze_epochs < 0:
+            raise ValueError(
+                f"freeze_epochs must be a non-negative integer, got {freeze_epochs}"
+            )
         cfg = config if config is not None else source.config
         for name in ("latent_dim", "encoder_hidden", "decoder_hidden"):
             if getattr(cfg, name) != getattr(source.config, name):
@@ -845,6 +872,7 @@ class ThesisModel:
         net.eval()
         model.network_ = net
         model._warm_start = True
+        model._freeze_epochs = int(freeze_epochs)
         return model
 
     # ----------------------------------------------------------------- persistence

@@ -63,13 +63,17 @@ T = TypeVar("T")
 
 
 def skill_transfer_model(
-    source: Any, config: Any = None, lr_scale: float = FINE_TUNE_LR_SCALE
+    source: Any,
+    config: Any = None,
+    lr_scale: float = FINE_TUNE_LR_SCALE,
+    freeze_epochs: int = 0,
 ) -> Any:
     """A new :class:`ThesisModel` for the target skill with ``source``'s Encoder and
     Decoder copied, a fresh NSP, and ``config.lr * lr_scale`` as its learning rate
     (thesis 8.1). ``config`` (default: the source's) sets the target's mode, seed,
     epochs, ...; its latent and encoder / decoder sizes must match the source's.
-    Call ``fit`` on the target demos to fine-tune."""
+    Call ``fit`` on the target demos to fine-tune; ``freeze_epochs`` holds the copied
+    modules fixed for that many epochs of it first (0: the thesis's procedure)."""
     from lfd_drake.learning.representation import ThesisModel
 
     if not isinstance(source, ThesisModel):
@@ -77,7 +81,9 @@ def skill_transfer_model(
             f"skill transfer needs a fitted ThesisModel source, got "
             f"{type(source).__name__}"
         )
-    return ThesisModel.from_pretrained_modules(source, config, lr_scale=lr_scale)
+    return ThesisModel.from_pretrained_modules(
+        source, config, lr_scale=lr_scale, freeze_epochs=freeze_epochs
+    )
 
 
 def object_transfer_demos(source: Sequence[T], target: Sequence[T]) -> list[T]:
