@@ -296,6 +296,15 @@ def test_freeze_epochs_holds_the_copied_modules_then_fine_tunes(tasks):
     np.testing.assert_allclose(
         half.history_[: EPOCHS // 2], frozen.history_[: EPOCHS // 2], rtol=1e-6
     )
+
+    # A fit that stops early leaves no module frozen.
+    def stop(model: ThesisModel) -> float:
+        raise RuntimeError("stop")
+
+    stopped = skill_transfer_model(source, _config(9), freeze_epochs=EPOCHS)
+    with pytest.raises(RuntimeError, match="stop"):
+        stopped.fit(target_demos, select_fn=stop)
+    assert all(p.requires_grad for p in stopped.network_.parameters())
     with pytest.raises(ValueError, match="freeze_epochs"):
         skill_transfer_model(source, _config(9), freeze_epochs=-1)
     with pytest.raises(ValueError, match="freeze_epochs"):

@@ -526,6 +526,16 @@ def _eval_mode(module: nn.Module) -> Iterator[None]:
         module.train(was_training)
 
 
+@contextlib.contextmanager
+def _trainable_after(params: Sequence[torch.Tensor]) -> Iterator[None]:
+    """Leaves ``params`` trainable (``requires_grad``) however the block ends."""
+    try:
+        yield
+    finally:
+        for param in params:
+            param.requires_grad_(True)
+
+
 def _atomic_torch_save(obj: Any, path: Path) -> None:
     with atomic_open(path) as f:
         torch.save(obj, f)
@@ -711,7 +721,7 @@ class ThesisModel:
             if m is not None
             for p in m.parameters()
         ]
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]), _trainable_after(copied):
             torch.manual_seed(cfg.seed + 1)  # dropout masks
             for epoch in range(cfg.epochs):
                 if epoch in (0, freeze):
@@ -762,8 +772,6 @@ class ThesisModel:
                             self.best_score_ = score
                             self.best_epoch_ = epoch
                             best_state = copy.deepcopy(net.state_dict())
-        for param in copied:
-            param.requires_grad_(True)
         if best_state is not None:
             net.load_state_dict(best_state)
         elif cfg.epochs > 0:
