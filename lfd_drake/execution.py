@@ -53,6 +53,7 @@ import json
 import os
 import pickle
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -70,6 +71,7 @@ __all__ = [
     "backend_options",
     "backend_session",
     "choose_backend",
+    "exit_on_sigterm",
     "iter_jobs",
     "read_journal",
     "run_jobs",
@@ -272,6 +274,7 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
             }
             futures: dict[Any, tuple[Job, bool]] = {}
             solos = []
+            ex = None
             if pending:
                 ex = _local_executor(workers)
                 for job in pending:
@@ -297,6 +300,13 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
                             crash = exc
                     except Exception as exc:  # noqa: BLE001 - e.g. unpicklable result
                         yield _failed(job, _error_text(exc))
+            except BaseException:
+                # Stopped from outside (the consumer closed the iterator, an
+                # interrupt, SIGTERM in the CLI): the running jobs' results are not
+                # wanted, so their workers go too instead of running on, orphaned.
+                if ex is not None:
+                    ex.shutdown(wait=False, kill_workers=True)
+                raise
             finally:
                 for fut in futures:
                     fut.cancel()
@@ -524,6 +534,21 @@ def choose_backend(
     if address is not None and backend != "ray":
         raise ValueError(f"address {address!r} is for the ray backend, not {backend!r}")
     return backend
+
+
+def exit_on_sigterm() -> None:
+    """Make SIGTERM (a scheduler's cancel or time limit, ``kill``) raise
+    ``SystemExit(143)`` in the main thread, so a run unwinds as on Ctrl-C: files
+    being written are abandoned atomically and the local pool's workers are killed
+    instead of being left behind. Does nothing outside the main thread (where
+    Python cannot set signal handlers); the CLI calls it."""
+    import threading
+
+    def _raise(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise)
 
 
 def iter_jobs(

@@ -226,3 +226,71 @@ def test_bad_arguments_and_cli_options():
     assert opts == {"backend": "ray", "workers": 1, "address": "auto"}
     with pytest.raises(ValueError, match="workers must be >= 1"):
         backend_options(parser.parse_args(["--workers", "0"]))
+
+
+_SIGTERM_SCRIPT = """
+import pathlib, sys, time
+from lfd_drake.execution import Job, exit_on_sigterm, run_jobs
+
+def nap(mark, seconds):
+    pathlib.Path(mark).write_text("started")
+    time.sleep(seconds)
+
+exit_on_sigterm()
+marks = sys.argv[1]
+run_jobs(
+    [Job(f"nap{i}", nap, {"mark": f"{marks}/{i}", "seconds": 300}) for i in range(2)],
+    backend="local",
+    workers=2,
+)
+"""
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc")
+def test_sigterm_stops_a_local_run_and_its_workers(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", _SIGTERM_SCRIPT, str(tmp_path)])
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(tmp_path.iterdir())) < 2:  # both jobs running in workers
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        workers = _children(proc.pid)
+        assert len(workers) >= 2
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 30
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers)  # not left running, orphaned
+    finally:  # nothing left behind, even when the test fails
+        proc.kill()
+        proc.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
