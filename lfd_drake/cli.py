@@ -181,11 +181,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from lfd_drake.execution import exit_on_sigterm
+    from lfd_drake.fileio import LockedError
 
     exit_on_sigterm()
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError) as e:
+    except (ValueError, FileNotFoundError, FileExistsError, LockedError) as e:
         print(f"lfd-drake {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -94,6 +94,7 @@ import h5py
 import numpy as np
 
 from lfd_drake import __version__
+from lfd_drake.fileio import lock_held
 
 __all__ = [
     "LABELS",
@@ -117,6 +118,9 @@ __all__ = [
 
 #: Value of the root ``schema`` attribute of every demonstration file.
 SCHEMA = "lfd_drake.demos"
+#: Lock file a recording (``lfd-drake record``, ``dataset build``) holds in the
+#: dataset directory while it writes (see :func:`lfd_drake.fileio.exclusive_lock`).
+RECORDING_LOCK = ".recording.lock"
 #: Layout version written into (and the newest one read from) every file.
 SCHEMA_VERSION = 1
 
@@ -969,6 +973,12 @@ def _load(
 ) -> Iterator[tuple[Path, Demonstration]]:
     if label is not None:
         _check_choice("label", label, LABELS)
+    if lock_held(directory / RECORDING_LOCK):
+        warnings.warn(
+            f"{directory}: a recording (lfd-drake record / dataset build) is writing "
+            "it now; its sets may be incomplete",
+            stacklevel=3,
+        )
     for path, f, key in _iter_sets(directory, strict=strict, errors=errors):
         if any(
             want is not None and want != have

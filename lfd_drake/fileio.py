@@ -11,6 +11,7 @@ truncated one. An existing file is replaced only when ``overwrite`` is true.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import io
 import os
 import tempfile
@@ -66,6 +67,44 @@ def atomic_write_text(
 ) -> None:
     """Writes UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_open`)."""
     atomic_write_bytes(path, text.encode("utf-8"), overwrite=overwrite)
+
+
+class LockedError(RuntimeError):
+    """Another process holds the :func:`exclusive_lock`."""
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: str | os.PathLike[str], busy: str) -> Iterator[None]:
+    """Holds an exclusive ``flock`` on the file ``path`` (created if missing) for
+    the block; the OS releases it when the process ends, however it ends.
+
+    Raises:
+        LockedError: ``busy``, when another process holds it.
+    """
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LockedError(busy) from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def lock_held(path: str | os.PathLike[str]) -> bool:
+    """Whether another process holds :func:`exclusive_lock` on ``path`` now."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def save_figure(

@@ -222,13 +222,36 @@ def RecordSet(
 
     Returns counts: ``recorded``, ``skipped`` (already there), ``failed`` (with
     the reasons: demo, seed and error; a crashed worker fails only its demo).
+
+    One recording per directory: it holds ``out_dir/.recording.lock`` while it
+    runs (a second one raises ``RuntimeError``; readers of the directory warn).
     """
+    from lfd_drake.dataset import RECORDING_LOCK
+    from lfd_drake.fileio import exclusive_lock
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    busy = f"{out_dir}: another recording is writing it"
+    with exclusive_lock(out_dir / RECORDING_LOCK, busy):
+        return _record_set(
+            out_dir, jobs, n_jobs, backend, address, overwrite, progress, batch
+        )
+
+
+def _record_set(
+    out_dir: Path,
+    jobs: list[RecordJob],
+    n_jobs: int,
+    backend: str | None,
+    address: str | None,
+    overwrite: bool,
+    progress: bool,
+    batch: int,
+) -> dict:
     from lfd_drake.dataset import DemoSet
     from lfd_drake.execution import Job, choose_backend, iter_jobs
 
     backend = choose_backend(backend, int(n_jobs), address)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     by_set: dict = {}
     for job in jobs:
         by_set.setdefault((job.object_name, job.skill, job.mode), []).append(job)

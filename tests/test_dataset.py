@@ -598,3 +598,32 @@ def test_a_definition_that_only_adds_sets_extends_the_stored_one():
     changed = dc.replace(old, sets=[dc.replace(old.sets[0], positives=39)])
     assert not ExtendsDefinition(changed, spec)
     assert not ExtendsDefinition(dc.replace(old, seed=1), spec)
+
+
+def test_one_recording_per_directory_and_readers_warn_while_it_writes(tmp_path, capsys):
+    import warnings
+
+    from lfd_drake.cli import main
+    from lfd_drake.dataset import RECORDING_LOCK, load_dataset
+    from lfd_drake.fileio import exclusive_lock, lock_held
+    from lfd_drake.recorder import RecordSet
+
+    lock = tmp_path / RECORDING_LOCK
+    assert not lock_held(lock)
+    with exclusive_lock(lock, "busy"):  # as a running recording holds it
+        assert lock_held(lock)
+        with pytest.raises(RuntimeError, match="another recording is writing it"):
+            RecordSet(tmp_path, [], progress=False)
+        with pytest.warns(UserWarning, match="is writing it now; its sets may be"):
+            assert load_dataset(tmp_path) == []
+        argv = ["record", "--object", "box1", "--skill", "open", "--mode", "keyframe"]
+        assert main([*argv, "--positives", "1", "--out", str(tmp_path)]) == 2
+        assert "another recording is writing it" in capsys.readouterr().err
+        assert not list(tmp_path.glob("*.h5"))  # nothing recorded
+    assert not lock_held(lock)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_dataset(tmp_path) == []
+        summary = RecordSet(tmp_path, [], progress=False)
+    assert summary == {"recorded": 0, "skipped": 0, "failed": []}
+    assert not lock_held(lock)  # released when the recording ends

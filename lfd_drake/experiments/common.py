@@ -21,7 +21,6 @@ Drake-free and cheap to import (numpy only; matplotlib figures come in built).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import math
 import os
@@ -32,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from lfd_drake.fileio import atomic_write_text, save_figure
+from lfd_drake.fileio import atomic_write_text, exclusive_lock, save_figure
 
 __all__ = [
     "append_line",
@@ -152,15 +151,9 @@ def append_line(path: Path, rec: dict[str, Any]) -> None:
 def out_lock(out: Path, experiment: str) -> Iterator[None]:
     """Exclusive lock on OUT (``OUT/.{experiment}.lock``): two runs of the same
     experiment must not append to the same results. Raises ``RuntimeError``."""
-    fd = os.open(out / f".{experiment}.lock", os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise RuntimeError(f"{out}: another {experiment} run is using it") from None
+    busy = f"{out}: another {experiment} run is using it"
+    with exclusive_lock(out / f".{experiment}.lock", busy):
         yield
-    finally:
-        os.close(fd)
 
 
 # --------------------------------------------------------------------------- output
