@@ -93,7 +93,8 @@ def exclusive_lock(path: str | os.PathLike[str], busy: str) -> Iterator[None]:
 
 
 def lock_held(path: str | os.PathLike[str]) -> bool:
-    """Whether another process holds :func:`exclusive_lock` on ``path`` now."""
+    """Whether an :func:`exclusive_lock` on ``path`` is held now (by another process,
+    or by another open of it in this one: ``flock`` locks belong to the open file)."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:

@@ -224,7 +224,8 @@ def RecordSet(
     the reasons: demo, seed and error; a crashed worker fails only its demo).
 
     One recording per directory: it holds ``out_dir/.recording.lock`` while it
-    runs (a second one raises ``RuntimeError``; readers of the directory warn).
+    runs (a second one raises :class:`~lfd_drake.fileio.LockedError`; readers of
+    the directory warn).
     """
     from lfd_drake.dataset import RECORDING_LOCK
     from lfd_drake.fileio import exclusive_lock

@@ -150,7 +150,8 @@ def append_line(path: Path, rec: dict[str, Any]) -> None:
 @contextlib.contextmanager
 def out_lock(out: Path, experiment: str) -> Iterator[None]:
     """Exclusive lock on OUT (``OUT/.{experiment}.lock``): two runs of the same
-    experiment must not append to the same results. Raises ``RuntimeError``."""
+    experiment must not append to the same results. Raises
+    :class:`~lfd_drake.fileio.LockedError` (a ``RuntimeError``)."""
     busy = f"{out}: another {experiment} run is using it"
     with exclusive_lock(out / f".{experiment}.lock", busy):
         yield
