@@ -15,6 +15,7 @@ import fcntl
 import io
 import os
 import tempfile
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -78,6 +79,10 @@ def exclusive_lock(path: str | os.PathLike[str], busy: str) -> Iterator[None]:
     """Holds an exclusive ``flock`` on the file ``path`` (created if missing) for
     the block; the OS releases it when the process ends, however it ends.
 
+    On a file system without ``flock`` support (some NFS mounts) the block runs
+    unlocked, with a :class:`RuntimeWarning` naming ``path``: the work is not
+    refused, but nothing then stops a second process.
+
     Raises:
         LockedError: ``busy``, when another process holds it.
     """
@@ -87,6 +92,13 @@ def exclusive_lock(path: str | os.PathLike[str], busy: str) -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise LockedError(busy) from None
+        except OSError as e:  # ENOLCK, EOPNOTSUPP, ...: no locks on this mount
+            warnings.warn(
+                f"{path}: cannot lock it ({e.strerror or e}); going on unlocked, so "
+                "nothing stops a second process from writing the same files",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         yield
     finally:
         os.close(fd)
@@ -103,6 +115,8 @@ def lock_held(path: str | os.PathLike[str]) -> bool:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
         return True
+    except OSError:  # no locks on this file system: nothing can hold one
+        return False
     finally:
         os.close(fd)
     return False

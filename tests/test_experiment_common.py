@@ -108,3 +108,33 @@ def test_save_figure_writes_a_png_atomically_and_crops_when_tight(tmp_path):
     assert tight.shape[0] < 150 and tight.shape[1] < 200
     assert sorted(p.name for p in path.parent.iterdir()) == ["fig.png"]  # no temp
     plt.close(fig)
+
+
+def test_exclusive_lock_runs_unlocked_with_a_warning_where_flock_is_unsupported(
+    tmp_path, monkeypatch
+):
+    import errno
+
+    import lfd_drake.fileio as fileio
+
+    lock = tmp_path / ".x.lock"
+    with fileio.exclusive_lock(lock, "busy"):  # a normal file system: it locks
+        assert fileio.lock_held(lock)
+        with (
+            pytest.raises(fileio.LockedError, match="busy"),
+            fileio.exclusive_lock(lock, "busy"),
+        ):
+            pass
+
+    def no_locks(fd, op):  # what flock does on an NFS mount without lock support
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fileio.fcntl, "flock", no_locks)
+    ran = []
+    with (
+        pytest.warns(RuntimeWarning, match=r"\.x\.lock: cannot lock it \(No locks"),
+        fileio.exclusive_lock(lock, "busy"),
+    ):
+        ran.append(True)
+        assert not fileio.lock_held(lock)
+    assert ran == [True]
