@@ -216,6 +216,17 @@ def test_results_one_line_per_job_and_sane(base_run):
         assert not set(r["train_ids"]) & set(r["test_ids"])
         assert not set(r["val_ids"]) & set(r["test_ids"])
         assert r["n_states"] >= 1 and r["train_seconds"] > 0
+        # Accuracy = the two groups' verdicts; each rejection has a stated reason.
+        assert r["accuracy"] == pytest.approx(
+            (r["positive_accuracy"] + r["near_miss_accuracy"]) / 2
+        )
+        rejected = {
+            "positive": 1 - r["positive_accuracy"],
+            "near_miss": r["near_miss_accuracy"],
+        }
+        for g, share in rejected.items():
+            why = [r[f"{g}_not_terminal"], r[f"{g}_below_threshold"]]
+            assert max(why) - 1e-9 <= share <= sum(why) + 1e-9, (g, r)
         if r["method"] == "ours":
             assert [e for e, _ in r["select_history"]] == [19, 39, 59]
             assert r["best_epoch"] in (19, 39, 59)

@@ -272,6 +272,28 @@ def test_monitor_accepts_forward_and_rejects_reversed(progress_model: GoalHMM) -
 
     ev = g.evaluate(held_out, [z[::-1] for z in held_out])
     assert ev["accuracy"] == 1.0 and ev["optimal_accuracy"] == 1.0 and ev["n"] == 10
+    assert ev["positive_accuracy"] == ev["negative_accuracy"] == 1.0
+    assert ev["positive_not_terminal"] == ev["positive_below_threshold"] == 0.0
+    assert ev["negative_not_terminal"] == 1.0  # reversed: they end where A is
+
+    # Why each verdict: 5 accepted positives + the wild one (above the terminal
+    # check, below the threshold) against 5 reversals and the wild one.
+    ev = g.evaluate([*held_out, wild], [*(z[::-1] for z in held_out), wild])
+    assert ev["accuracy"] == pytest.approx(11 / 12)
+    assert ev["positive_accuracy"] == pytest.approx(5 / 6)
+    assert ev["positive_below_threshold"] == pytest.approx(1 / 6)
+    assert ev["positive_not_terminal"] == 0.0
+    assert ev["negative_accuracy"] == 1.0
+    assert ev["negative_not_terminal"] == pytest.approx(5 / 6)
+    assert ev["negative_below_threshold"] >= 1 / 6  # the wild one at least
+    assert set(g.evaluate(held_out, [])) == {
+        "accuracy",
+        "optimal_accuracy",
+        "n",
+        "positive_accuracy",
+        "positive_not_terminal",
+        "positive_below_threshold",
+    }  # no negatives: no negative_* fields
 
 
 def test_raw_likelihood_option() -> None:

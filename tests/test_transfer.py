@@ -371,7 +371,41 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
                 assert cell["with"]["n"] == cell["without"]["n"] == 2
                 assert cell["n_target_train"] == (4 if lim == "all" else 2)
                 assert cell["test"]["effect"] in ("positive", "negative", "none")
+                recs = {
+                    arm: [
+                        r
+                        for r in lines
+                        if r["task"] == p["target"]
+                        and r["method"] == method
+                        and r["limit"] == (None if lim == "all" else 2)
+                    ]
+                    for arm, method in (
+                        ("with", f"{s}:{p['source']}"),
+                        ("without", "scratch"),
+                    )
+                }
+                for arm, rs in recs.items():
+                    assert len(rs) == 2
+                    assert cell[f"optimal_{arm}"]["mean"] == pytest.approx(
+                        np.mean([r["optimal_accuracy"] for r in rs])
+                    )
+                    for f, v in cell["verdicts"].items():
+                        assert v[arm] == pytest.approx(np.mean([r[f] for r in rs]))
+                    for r in rs:  # the reasons agree with the verdicts
+                        rejected = 1 - r["positive_accuracy"]
+                        why = (
+                            r["positive_not_terminal"],
+                            r["positive_below_threshold"],
+                        )
+                        assert max(why) - 1e-9 <= rejected <= sum(why) + 1e-9
+                assert cell["optimal_test"]["effect"] in (
+                    "positive",
+                    "negative",
+                    "none",
+                )
+            assert sum(summ["optimal_counts"]["all"][lim].values()) == 2
         table = (out / f"table_{s}.txt").read_text()
+        assert "optimal threshold (all modes)" in table and "opt with" in table
         assert "Welch" in table and "Positive transfer" in table
         assert "box1_open -> " in table
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -107,6 +107,8 @@ __all__ = [
     "JobSpec",
     "MonitoringSettings",
     "TaskData",
+    "VERDICT_FIELDS",
+    "evaluate_on_test",
     "expand_methods",
     "fit_representation",
     "format_tables",
@@ -513,6 +515,46 @@ def new_goal_hmm(seed: int, restarts: int) -> Any:
     return GoalHMM(n_init=restarts, seed=seed, n_threads=1)
 
 
+#: Record fields of :func:`evaluate_on_test` that say why test demos were judged
+#: as they were (fractions of the test positives / near-misses; ``None`` when there
+#: are none): final state never terminal in training, score below the threshold.
+VERDICT_FIELDS: tuple[str, ...] = (
+    "positive_not_terminal",
+    "positive_below_threshold",
+    "near_miss_not_terminal",
+    "near_miss_below_threshold",
+)
+
+
+def evaluate_on_test(
+    rep: Any,
+    hmm: Any,
+    test: Sequence[tuple[np.ndarray, np.ndarray]],
+    near_misses: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> dict[str, Any]:
+    """The record fields of a fitted representation and goal HMM on test positives
+    (should succeed) and near-misses (should fail): ``accuracy`` (normal
+    threshold), ``optimal_accuracy``, ``positive_accuracy``,
+    ``near_miss_accuracy`` (``None`` without near-misses), the
+    :data:`VERDICT_FIELDS`, ``n_states`` and ``threshold``."""
+    ev = hmm.evaluate(rep.transform_demos(test), rep.transform_demos(near_misses))
+
+    def get(key: str) -> float | None:
+        return float(ev[key]) if key in ev else None
+
+    out: dict[str, Any] = {
+        "accuracy": float(ev["accuracy"]),
+        "optimal_accuracy": float(ev["optimal_accuracy"]),
+        "positive_accuracy": get("positive_accuracy"),
+        "near_miss_accuracy": get("negative_accuracy"),
+    }
+    for f in VERDICT_FIELDS:
+        out[f] = get(f.replace("near_miss", "negative"))
+    out["n_states"] = int(hmm.n_states_)
+    out["threshold"] = float(hmm.threshold_)
+    return out
+
+
 def _reversal_accuracy(hmm: Any, latents: Sequence[np.ndarray]) -> float:
     """Accuracy of ``hmm`` on ``latents`` (should succeed) vs their reversals."""
     return float(hmm.evaluate(latents, [z[::-1] for z in latents])["accuracy"])
@@ -617,19 +659,9 @@ def _run_job(
     rep = new_representation(spec.method, task.mode, model_seed, settings)
     rep, hmm, info = fit_representation(rep, train, val, hmm_seed, settings)
 
-    z_test = rep.transform_demos(test)
-    z_nm = rep.transform_demos(nm)
-    ev = hmm.evaluate(z_test, z_nm)
-    pos_ok = [hmm.monitor(z).success for z in z_test]
-    nm_ok = [not hmm.monitor(z).success for z in z_nm]
     return {
-        "accuracy": float(ev["accuracy"]),
-        "optimal_accuracy": float(ev["optimal_accuracy"]),
-        "positive_accuracy": float(np.mean(pos_ok)),
-        "near_miss_accuracy": float(np.mean(nm_ok)) if nm_ok else None,
+        **evaluate_on_test(rep, hmm, test, nm),
         "val_accuracy": _reversal_accuracy(hmm, rep.transform_demos(val)),
-        "n_states": int(hmm.n_states_),
-        "threshold": float(hmm.threshold_),
         "threshold_train_accuracy": float(hmm.threshold_accuracy_),
         "n_terminal_states": len(hmm.terminal_states_),
         "best_epoch": info["best_epoch"],
@@ -678,8 +710,9 @@ def summarize_results(
     the given tasks, methods and seeds without an error count.
 
     Layout: ``per_task[task][method] = {"normal": {mean, std, n}, "optimal": {...},
-    "positive_accuracy", "near_miss_accuracy", "train_seconds", "seconds",
-    "n_states"}`` (the last ones: means over seeds) and ``table_6_1[method][mode] =
+    "positive_accuracy", "near_miss_accuracy", the :data:`VERDICT_FIELDS`,
+    "train_seconds", "seconds", "n_states"}`` (the last ones: means over seeds;
+    ``None`` where no record has the field) and ``table_6_1[method][mode] =
     {"normal": {mean, std, n_tasks, n_seeds}, "optimal": {...}}``: the mean over
     the mode's tasks of the per-task means, and the std over seeds of the per-seed
     average over the tasks that seed has results for.
@@ -710,6 +743,7 @@ def summarize_results(
             for f in (
                 "positive_accuracy",
                 "near_miss_accuracy",
+                *VERDICT_FIELDS,
                 "train_seconds",
                 "seconds",
                 "n_states",

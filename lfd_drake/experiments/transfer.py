@@ -133,9 +133,11 @@ from lfd_drake.experiments.common import (
 )
 from lfd_drake.experiments.monitoring import (
     MODES,
+    VERDICT_FIELDS,
     MonitoringSettings,
     TaskData,
     add_training_arguments,
+    evaluate_on_test,
     fit_representation,
     load_tasks,
     new_goal_hmm,
@@ -191,6 +193,12 @@ SOURCE_FEATURES = "pcae"
 #: Default target domain of the domain setting (thesis 8.3: CNN features of the
 #: unsegmented colour image).
 DOMAIN_FEATURES = "rgb"
+#: Record fields whose means :func:`summarize_transfer` reports per cell.
+_VERDICT_SUMMARY: tuple[str, ...] = (
+    "positive_accuracy",
+    "near_miss_accuracy",
+    *VERDICT_FIELDS,
+)
 #: Version of the record layout in results.jsonl.
 RECORD_VERSION = 1
 #: Stream of (seed, target) that orders the training positives for the limits.
@@ -356,22 +364,6 @@ def _limited_indices(split: dict[str, np.ndarray], limit: int | None) -> np.ndar
     return np.sort(order if limit is None else order[: int(limit)])
 
 
-def _evaluate(rep: Any, hmm: Any, test: Sequence[Any], nm: Sequence[Any]) -> dict:
-    z_test = rep.transform_demos(test)
-    z_nm = rep.transform_demos(nm)
-    ev = hmm.evaluate(z_test, z_nm)
-    pos_ok = [hmm.monitor(z).success for z in z_test]
-    nm_ok = [not hmm.monitor(z).success for z in z_nm]
-    return {
-        "accuracy": float(ev["accuracy"]),
-        "optimal_accuracy": float(ev["optimal_accuracy"]),
-        "positive_accuracy": float(np.mean(pos_ok)),
-        "near_miss_accuracy": float(np.mean(nm_ok)) if nm_ok else None,
-        "n_states": int(hmm.n_states_),
-        "threshold": float(hmm.threshold_),
-    }
-
-
 def _pretrain_source(
     source: TaskData, seed: int, ms: MonitoringSettings, keep_hmm: bool = False
 ) -> tuple[Any, ...]:
@@ -525,7 +517,7 @@ def run_transfer_job(
                 src_test = [source.positives[i] for i in split["test"]]
                 src_nm = [source.near_misses[i] for i in split["near_miss"]]
                 # The source model and HMM in their own domain: the ceiling.
-                src_ev = _evaluate(source_model, source_hmm, src_test, src_nm)
+                src_ev = evaluate_on_test(source_model, source_hmm, src_test, src_nm)
                 shared["source_accuracy"] = src_ev["accuracy"]
                 shared["source_optimal_accuracy"] = src_ev["optimal_accuracy"]
                 shared["domain_settings"] = settings.domain_dict()
@@ -568,7 +560,7 @@ def run_transfer_job(
                     **base,
                     **shared,
                     "limit": limit,
-                    **_evaluate(rep, hmm, test, nm),
+                    **evaluate_on_test(rep, hmm, test, nm),
                     **extra,
                     "best_epoch": info["best_epoch"],
                     "select_history": info["select_history"],
@@ -628,7 +620,16 @@ def summarize_transfer(
     ``ddof = 0``), the test's p-value and the effect; per limit (all modes and each
     mode) the counts of positive / negative / no significant effect, and
     ``untested``: pairs with fewer than 2 seeds (no test). Only seeds with both
-    results count (so the comparison stays paired by split)."""
+    results count (so the comparison stays paired by split).
+
+    Each cell also has the optimal-threshold accuracies (``optimal_with`` /
+    ``optimal_without``, thesis 6.1: the best threshold for the test set, so the
+    representation's ranking alone) with their ``optimal_test``, and ``verdicts``:
+    the mean fractions, with and without transfer, of test positives accepted
+    (``positive_accuracy``), of near-misses rejected (``near_miss_accuracy``) and
+    the :data:`~lfd_drake.experiments.monitoring.VERDICT_FIELDS` (``None`` for
+    records written before those fields existed). ``optimal_counts`` counts the
+    effects on the optimal-threshold accuracy as ``counts`` does."""
     seed_set = {int(s) for s in seeds}
     got: dict[tuple[str, str, int, int], dict[str, Any]] = {}
     for r in records:
@@ -651,23 +652,39 @@ def summarize_transfer(
                 for s in seed_set
                 if (tgt, method, s, k) in got and (tgt, scratch_method, s, k) in got
             )
-            w = [got[(tgt, method, s, k)]["accuracy"] for s in both]
-            wo = [got[(tgt, scratch_method, s, k)]["accuracy"] for s in both]
+            w = [got[(tgt, method, s, k)] for s in both]
+            wo = [got[(tgt, scratch_method, s, k)] for s in both]
             cell: dict[str, Any] = {
-                "with": mean_std(w),
-                "without": mean_std(wo),
+                "with": mean_std(r["accuracy"] for r in w),
+                "without": mean_std(r["accuracy"] for r in wo),
                 "seeds": both,
-                "n_target_train": (
-                    got[(tgt, scratch_method, both[0], k)]["n_target_train"]
-                    if both
-                    else None
-                ),
+                "n_target_train": wo[0]["n_target_train"] if both else None,
+                # Ranking alone (thesis 6.1's optimal threshold) and the verdicts'
+                # reasons: where an effect comes from (representation or threshold).
+                "optimal_with": mean_std(r.get("optimal_accuracy") for r in w),
+                "optimal_without": mean_std(r.get("optimal_accuracy") for r in wo),
+                "verdicts": {
+                    f: {
+                        "with": mean_std(r.get(f) for r in w)["mean"],
+                        "without": mean_std(r.get(f) for r in wo)["mean"],
+                    }
+                    for f in _VERDICT_SUMMARY
+                },
             }
             if both:
-                cell["test"] = compare_accuracies(w, wo, test, alpha).to_dict()
+                cell["test"] = compare_accuracies(
+                    [r["accuracy"] for r in w], [r["accuracy"] for r in wo], test, alpha
+                ).to_dict()
+                opt_w = [r.get("optimal_accuracy") for r in w]
+                opt_wo = [r.get("optimal_accuracy") for r in wo]
+                if None not in opt_w and None not in opt_wo:
+                    cell["optimal_test"] = compare_accuracies(
+                        opt_w, opt_wo, test, alpha
+                    ).to_dict()
             entry["limits"][format_limit(lim)] = cell
         per_pair.append(entry)
     counts: dict[str, dict[str, dict[str, int]]] = {"all": {}}
+    optimal_counts: dict[str, dict[str, dict[str, int]]] = {}
     for mode in MODES:
         if any(p["mode"] == mode for p in per_pair):
             counts[mode] = {}
@@ -685,6 +702,15 @@ def summarize_transfer(
                 **count_effects(tested),
                 "untested": len(cells) - len(tested),
             }
+            opt = [
+                c["optimal_test"]
+                for c in cells
+                if "optimal_test" in c and c["optimal_test"]["p_value"] is not None
+            ]
+            optimal_counts.setdefault(group, {})[name] = {
+                **count_effects(opt),
+                "untested": len(cells) - len(opt),
+            }
     return {
         "setting": setting,
         "title": TITLES[setting],
@@ -695,6 +721,7 @@ def summarize_transfer(
         "seeds": sorted(seed_set),
         "pairs": per_pair,
         "counts": counts,
+        "optimal_counts": optimal_counts,
     }
 
 
@@ -706,6 +733,19 @@ def _pair_label(summary: dict[str, Any], p: dict[str, Any]) -> str:
     if summary["setting"] == "domain":
         return f"{_short(p['target'])}: {SOURCE_FEATURES} -> {summary.get('features')}"
     return f"{_short(p['source'])} -> {_short(p['target'])}"
+
+
+def _pct_mean(stat: dict[str, Any] | None) -> str:
+    if not stat or stat.get("mean") is None:
+        return "-"
+    return f"{100 * stat['mean']:.1f}"
+
+
+def _change(v: dict[str, Any] | None) -> str:
+    """``"without -> with"`` in % (rounded), or ``"-"``."""
+    if not v or v.get("with") is None or v.get("without") is None:
+        return "-"
+    return f"{100 * v['without']:.0f} -> {100 * v['with']:.0f}"
 
 
 def format_transfer_tables(summary: dict[str, Any]) -> str:
@@ -736,7 +776,23 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                 ]
             )
         out += ["", *text_grid(rows, 1)]
-    out += ["", "Per pair: accuracy (%) mean ± std over seeds"]
+    opt_counts = summary.get("optimal_counts", {}).get("all")
+    if opt_counts:
+        rows = [["optimal threshold (all modes)", *limits]]
+        for eff in EFFECTS:
+            rows.append([label[eff], *(str(opt_counts[lim][eff]) for lim in limits)])
+        out += [
+            "",
+            "The same counts on the optimal-threshold accuracy (the test set's best "
+            "threshold: the representation's ranking alone, thesis 6.1):",
+            *text_grid(rows, 1),
+        ]
+    out += [
+        "",
+        "Per pair: accuracy (%) mean ± std over seeds; opt: optimal-threshold "
+        "accuracy (%), mean; pos / nm: test positives accepted / near-misses "
+        "rejected (%), without -> with",
+    ]
     rows = [
         [
             "source -> target",
@@ -748,6 +804,10 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
             "diff",
             "p",
             "effect",
+            "opt without",
+            "opt with",
+            "pos",
+            "nm",
         ]
     ]
     for p in summary["pairs"]:
@@ -765,6 +825,10 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                     "-" if t is None else f"{100 * t['diff']:+.1f}",
                     "-" if t is None or t["p_value"] is None else f"{t['p_value']:.3f}",
                     "" if t is None or t["effect"] == "none" else t["effect"],
+                    _pct_mean(c.get("optimal_without")),
+                    _pct_mean(c.get("optimal_with")),
+                    _change(c.get("verdicts", {}).get("positive_accuracy")),
+                    _change(c.get("verdicts", {}).get("near_miss_accuracy")),
                 ]
             )
     out += text_grid(rows, 1)

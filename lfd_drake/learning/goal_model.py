@@ -451,7 +451,14 @@ class GoalHMM:
         """Monitoring accuracy on positives (should succeed) and negatives (should
         fail): ``accuracy`` with the training threshold and ``optimal_accuracy``
         with the best threshold for this test set (thesis 6.1), both including the
-        terminal-state check."""
+        terminal-state check.
+
+        Also, where a group is not empty, why the verdicts came out as they did
+        (fractions of that group): ``positive_accuracy`` / ``negative_accuracy``
+        (judged correctly), ``positive_not_terminal`` / ``negative_not_terminal``
+        (final state never terminal in training) and ``positive_below_threshold`` /
+        ``negative_below_threshold`` (score below ``threshold_``); an execution can
+        be both. ``n``: the number of sequences."""
         pos = [self.monitor(z) for z in pos_seqs]
         neg = [self.monitor(z) for z in neg_seqs]
         correct = sum(r.success for r in pos) + sum(not r.success for r in neg)
@@ -464,7 +471,16 @@ class GoalHMM:
             [r.terminal_ok for r in pos],
             [r.terminal_ok for r in neg],
         )
-        return {"accuracy": correct / total, "optimal_accuracy": opt, "n": float(total)}
+        out = {"accuracy": correct / total, "optimal_accuracy": opt, "n": float(total)}
+        for name, group, want in (("positive", pos, True), ("negative", neg, False)):
+            if group:
+                k = len(group)
+                out[f"{name}_accuracy"] = sum(r.success == want for r in group) / k
+                out[f"{name}_not_terminal"] = sum(not r.terminal_ok for r in group) / k
+                out[f"{name}_below_threshold"] = (
+                    sum(not r.above_threshold for r in group) / k
+                )
+        return out
 
     def forward_filter(self) -> ForwardFilter:
         """A fresh :class:`ForwardFilter` on this model."""
