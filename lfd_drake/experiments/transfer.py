@@ -749,8 +749,10 @@ def _change(v: dict[str, Any] | None) -> str:
 
 
 def format_transfer_tables(summary: dict[str, Any]) -> str:
-    """Table 8.1 / 8.2 (effect counts per limit, per mode group) and the per-pair
-    table (accuracy % with / without, difference, p, effect), as plain text."""
+    """Table 8.1 / 8.2 (effect counts per limit, per mode group; the same counts on
+    the optimal-threshold accuracy) and the per-pair table (accuracy % with /
+    without, difference, p, effect, optimal-threshold accuracies, positives
+    accepted and near-misses rejected), as plain text."""
     setting = summary["setting"]
     limits = summary["limits"]
     n_seeds = len(summary["seeds"])
