@@ -605,6 +605,13 @@ def _crashed(res: Any) -> dict[str, Any]:
 # --------------------------------------------------------------------------- summary
 
 
+def _cell_effects(cells: Sequence[dict[str, Any]], key: str) -> dict[str, int]:
+    """Counts of the effects of the cells' ``key`` tests, and ``untested``: cells
+    without one (fewer than 2 seeds on a side)."""
+    tested = [c[key] for c in cells if key in c and c[key]["p_value"] is not None]
+    return {**count_effects(tested), "untested": len(cells) - len(tested)}
+
+
 def summarize_transfer(
     records: Sequence[dict[str, Any]],
     setting: str,
@@ -692,25 +699,10 @@ def summarize_transfer(
         name = format_limit(lim)
         for group in counts:
             cells = [p["limits"][name] for p in per_pair if group in ("all", p["mode"])]
-            tested = [
-                c["test"]
-                for c in cells
-                if "test" in c and c["test"]["p_value"] is not None
-            ]
-            # Pairs with fewer than 2 seeds on a side have no test.
-            counts[group][name] = {
-                **count_effects(tested),
-                "untested": len(cells) - len(tested),
-            }
-            opt = [
-                c["optimal_test"]
-                for c in cells
-                if "optimal_test" in c and c["optimal_test"]["p_value"] is not None
-            ]
-            optimal_counts.setdefault(group, {})[name] = {
-                **count_effects(opt),
-                "untested": len(cells) - len(opt),
-            }
+            counts[group][name] = _cell_effects(cells, "test")
+            optimal_counts.setdefault(group, {})[name] = _cell_effects(
+                cells, "optimal_test"
+            )
     return {
         "setting": setting,
         "title": TITLES[setting],
