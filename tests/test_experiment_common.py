@@ -81,6 +81,7 @@ def test_mean_std_pct_and_grid():
     )
     assert mean_std([None]) == {"mean": None, "std": None, "n": 0}
     assert pct(s) == "75.0 ± 25.0" and pct(None) == "-"
+    assert pct(s, std=False) == "75.0" and pct(None, std=False) == "-"
     lines = text_grid([["a", "bb"], ["ccc", "d"]], 1)
     assert lines == ["a    bb", "---  --", "ccc  d"]
 

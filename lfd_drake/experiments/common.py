@@ -169,10 +169,13 @@ def mean_std(values: Iterable[float | None]) -> dict[str, Any]:
     return {"mean": float(v.mean()), "std": float(v.std()), "n": int(v.size)}
 
 
-def pct(stat: dict[str, Any] | None) -> str:
-    """A :func:`mean_std` of fractions as ``"mean ± std"`` in %, or ``"-"``."""
+def pct(stat: dict[str, Any] | None, std: bool = True) -> str:
+    """A :func:`mean_std` of fractions as ``"mean ± std"`` in % (``"mean"`` with
+    ``std=False``), or ``"-"``."""
     if not stat or stat.get("mean") is None:
         return "-"
+    if not std:
+        return f"{100 * stat['mean']:.1f}"
     return f"{100 * stat['mean']:.1f} ± {100 * (stat.get('std') or 0.0):.1f}"
 
 

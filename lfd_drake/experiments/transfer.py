@@ -727,12 +727,6 @@ def _pair_label(summary: dict[str, Any], p: dict[str, Any]) -> str:
     return f"{_short(p['source'])} -> {_short(p['target'])}"
 
 
-def _pct_mean(stat: dict[str, Any] | None) -> str:
-    if not stat or stat.get("mean") is None:
-        return "-"
-    return f"{100 * stat['mean']:.1f}"
-
-
 def _change(v: dict[str, Any] | None) -> str:
     """``"without -> with"`` in % (rounded), or ``"-"``."""
     if not v or v.get("with") is None or v.get("without") is None:
@@ -819,8 +813,8 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                     "-" if t is None else f"{100 * t['diff']:+.1f}",
                     "-" if t is None or t["p_value"] is None else f"{t['p_value']:.3f}",
                     "" if t is None or t["effect"] == "none" else t["effect"],
-                    _pct_mean(c.get("optimal_without")),
-                    _pct_mean(c.get("optimal_with")),
+                    pct(c.get("optimal_without"), std=False),
+                    pct(c.get("optimal_with"), std=False),
                     _change(c.get("verdicts", {}).get("positive_accuracy")),
                     _change(c.get("verdicts", {}).get("near_miss_accuracy")),
                 ]
