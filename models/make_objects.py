@@ -211,7 +211,7 @@ def octagon_box(
     return s + _FOOTER
 
 
-#: Drawer numbers (mirrored by lfd_drake.scripted.DRAWER_GEOMETRY).
+#: Drawer numbers (mirrored by lfd_drake.sim.scripted.DRAWER_GEOMETRY).
 DRAWER = dict(
     depth=0.22,
     width=0.30,

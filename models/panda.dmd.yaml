@@ -1,5 +1,5 @@
 # The Franka Panda arm with hand, converted offline from example-robot-data
-# (lfd_drake.panda.ensure_panda_model registers package://lfd_drake_panda).
+# (lfd_drake.sim.panda.ensure_panda_model registers package://lfd_drake_panda).
 directives:
 - add_model:
     name: panda

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import sys
 
-from lfd_drake.experiments.rl import skill_scenario_main
+from lfd_drake.experiments.reinforcement import skill_scenario_main
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,7 +26,7 @@ def reward_ranking(
 
     from lfd_drake.experiments.monitoring import load_tasks
     from lfd_drake.learning.reward import forward_beliefs, step_rewards
-    from lfd_drake.rl import TrainGoalModel
+    from lfd_drake.rl.search import TrainGoalModel
 
     (task,) = load_tasks(data, sets=[task_name])
     if len(task.positives) <= n_train or not task.near_misses:

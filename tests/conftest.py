@@ -14,7 +14,7 @@ from lfd_drake import DIAGRAMS_DIR  # noqa: E402
 
 @pytest.fixture(scope="session")
 def box1_scenario():
-    from lfd_drake.scenario import LoadScenario
+    from lfd_drake.sim.scenario import LoadScenario
 
     return LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
 
@@ -22,6 +22,6 @@ def box1_scenario():
 @pytest.fixture(scope="session")
 def box1_runner(box1_scenario):
     """One built physics-only diagram (no camera) reused across tests."""
-    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.demos.episode import EpisodeRunner
 
     return EpisodeRunner(box1_scenario, include_cameras=False)

@@ -1,4 +1,4 @@
-"""Benchmarks (lfd_drake.bench): small smoke runs of ``bench rollouts`` and
+"""Benchmarks (lfd_drake.tools.bench): small smoke runs of ``bench rollouts`` and
 ``bench train`` on a 2-demo dataset recorded here. Keys and sanity only: speed
 figures are what the benchmarks print, never asserted."""
 
@@ -54,7 +54,7 @@ def _positive_finite(x) -> bool:
 
 
 def test_bench_rollouts_json(tiny_data):
-    from lfd_drake.bench import bench_rollouts
+    from lfd_drake.tools.bench import bench_rollouts
 
     res = bench_rollouts(
         [1, 2],
@@ -85,7 +85,7 @@ def test_bench_rollouts_json(tiny_data):
 
 
 def test_profile_rollout_writes_stats_once(tiny_data, tmp_path):
-    from lfd_drake.bench import MakeBenchRolloutSpec, profile_rollout
+    from lfd_drake.tools.bench import MakeBenchRolloutSpec, profile_rollout
 
     spec, _ = MakeBenchRolloutSpec(
         data=str(tiny_data), method="pca", demos=2, epochs=2, duration=0.6, settle=0.2
@@ -139,7 +139,7 @@ def test_bench_cli_rejects_bad_worker_counts():
 
 
 def test_bench_perception_scores_a_drawer_and_names_unknown_objects():
-    from lfd_drake.bench import bench_perception
+    from lfd_drake.tools.bench import bench_perception
 
     res = bench_perception(
         [str(DIAGRAMS_DIR / "drawer.scenario.yaml")], views=2, probe_views=2

@@ -11,8 +11,8 @@ import h5py
 import numpy as np
 import pytest
 
-from lfd_drake import dataset as ds
-from lfd_drake.dataset import (
+from lfd_drake.data import dataset as ds
+from lfd_drake.data.dataset import (
     SCHEMA_VERSION,
     DatasetFileError,
     DatasetWarning,
@@ -588,7 +588,7 @@ def test_a_definition_that_only_adds_sets_extends_the_stored_one():
     import dataclasses as dc
 
     from lfd_drake import REPO_DIR
-    from lfd_drake.dataset_spec import ExtendsDefinition, LoadDatasetSpec
+    from lfd_drake.data.spec import ExtendsDefinition, LoadDatasetSpec
 
     spec = LoadDatasetSpec(REPO_DIR / "datasets" / "standard.yaml")
     objects = {s.object for s in spec.sets}
@@ -604,9 +604,9 @@ def test_one_recording_per_directory_and_readers_warn_while_it_writes(tmp_path, 
     import warnings
 
     from lfd_drake.cli import main
-    from lfd_drake.dataset import RECORDING_LOCK, load_dataset
+    from lfd_drake.data.dataset import RECORDING_LOCK, load_dataset
+    from lfd_drake.demos.recorder import RecordSet
     from lfd_drake.fileio import exclusive_lock, lock_held
-    from lfd_drake.recorder import RecordSet
 
     lock = tmp_path / RECORDING_LOCK
     assert not lock_held(lock)

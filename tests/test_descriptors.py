@@ -92,8 +92,8 @@ def scene():
     from lfd_drake import DIAGRAMS_DIR
     from lfd_drake.perception.feature_systems import AddFeatureSystem
     from lfd_drake.perception.systems import AddPerceptionChain
-    from lfd_drake.scenario import LoadScenario
-    from lfd_drake.station import MakeStation, RandomizeObjects
+    from lfd_drake.sim.scenario import LoadScenario
+    from lfd_drake.sim.station import MakeStation, RandomizeObjects
 
     scenario = LoadScenario(
         filename=DIAGRAMS_DIR / "box1.scenario.yaml",
@@ -170,8 +170,8 @@ def _rendered_demo():
     """A 3-frame demo of box1 at rest with the lid at 0, 0.7 and 1.4 rad (the Panda
     at home): what the re-rendering needs is the stored configuration."""
     from lfd_drake import DIAGRAMS_DIR
-    from lfd_drake.dataset import Demonstration
-    from lfd_drake.scenario import DumpScenario, LoadScenario
+    from lfd_drake.data.dataset import Demonstration
+    from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
     scenario = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
     X_WO = np.eye(4)
@@ -206,8 +206,8 @@ def _rendered_demo():
 
 
 def test_dataset_features_rerender_resume_and_load(tmp_path):
-    from lfd_drake.dataset import DemoSet
-    from lfd_drake.dataset_features import (
+    from lfd_drake.data.dataset import DemoSet
+    from lfd_drake.data.features import (
         compute_dataset_features,
         features_path,
         load_feature_kind,

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd_drake.dataset import Demonstration, DemoSet
+from lfd_drake.data.dataset import Demonstration, DemoSet
 from lfd_drake.experiments import add_experiment_parser
 from lfd_drake.experiments.monitoring import (
     RESULTS_FILE,

@@ -31,7 +31,7 @@ from lfd_drake.learning.reward import (
     forward_beliefs,
     step_rewards,
 )
-from lfd_drake.learning_systems import (
+from lfd_drake.rl.systems import (
     SAMPLE_DELAY,
     AddGoalMonitor,
     DmpTrajectorySource,
@@ -465,7 +465,7 @@ def test_keyframe_source_most_likely_and_sample():
 
 
 def test_dmp_source_drives_station(box1_scenario):
-    from lfd_drake.station import MakeStation, ResetRobot
+    from lfd_drake.sim.station import MakeStation, ResetRobot
 
     t, poses = _pose_path_O()
     dmp = PoseDmp(n_bases=10).fit(t, poses)

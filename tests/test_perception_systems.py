@@ -17,8 +17,8 @@ from lfd_drake.perception.systems import (
     AddPerceptionChain,
     LoadPcae,
 )
-from lfd_drake.scenario import LoadScenario
-from lfd_drake.station import MakeStation, RandomizeObjects, ResetRobot
+from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
 
 torch.set_num_threads(1)
 

@@ -7,16 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from lfd_drake.dataset import load_arrays, load_dataset, summarize
-from lfd_drake.learning.pcae import PcaeFeatures
-from lfd_drake.perception.systems import DEFAULT_PCAE_WEIGHTS
-from lfd_drake.recorder import MakeJobs, RecordOne, RecordSet
-from lfd_drake.teachers import (
+from lfd_drake.data.dataset import load_arrays, load_dataset, summarize
+from lfd_drake.demos.recorder import MakeJobs, RecordOne, RecordSet
+from lfd_drake.demos.teachers import (
     CLOSE_SUCCESS_ANGLE,
     MAX_DISPLACEMENT,
     OPEN_SUCCESS_ANGLE,
     LabelOutcome,
 )
+from lfd_drake.learning.pcae import PcaeFeatures
+from lfd_drake.perception.systems import DEFAULT_PCAE_WEIGHTS
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +124,7 @@ def test_same_seed_reproduces_the_same_demo(recorded, pcae_file):
 
 
 def test_lid_angle_plot_separates_positives_from_near_misses(recorded, tmp_path):
-    from lfd_drake.dataset import plot_lid_angles
+    from lfd_drake.data.dataset import plot_lid_angles
 
     out, _, _ = recorded
     png = tmp_path / "lid.png"
@@ -141,7 +141,7 @@ def test_lid_angle_plot_separates_positives_from_near_misses(recorded, tmp_path)
 
 
 def test_dataset_spec_errors_name_the_file_and_field(tmp_path):
-    from lfd_drake.dataset_spec import LoadDatasetSpec
+    from lfd_drake.data.spec import LoadDatasetSpec
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("sets:\n- {object: box1, skill: pour, mode: keyframe}\n")
@@ -157,7 +157,7 @@ def test_dataset_spec_errors_name_the_file_and_field(tmp_path):
 
 def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
     from lfd_drake import DATASETS_DIR
-    from lfd_drake.dataset_spec import JobsFromSpec, LoadDatasetSpec
+    from lfd_drake.data.spec import JobsFromSpec, LoadDatasetSpec
 
     spec = LoadDatasetSpec(DATASETS_DIR / "standard.yaml")
     counts = {

@@ -1,4 +1,4 @@
-"""The RL rollout loop in Drake (lfd_drake.rl): real station, perception, PCAE,
+"""The RL rollout loop in Drake (lfd_drake.rl.search): real station, perception, PCAE,
 goal HMM, PI2-ES-Cov; small sizes (2 demos, 1 episode of 2 rollouts)."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from lfd_drake import rl
 from lfd_drake.learning.policy_search import PI2ESCov, _from_json
 from lfd_drake.learning.reward import episode_return, forward_beliefs
+from lfd_drake.rl import search as rl
 
 pytestmark = pytest.mark.slow
 
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def scenario():
     from lfd_drake import DIAGRAMS_DIR
-    from lfd_drake.scenario import LoadScenario
+    from lfd_drake.sim.scenario import LoadScenario
 
     return LoadScenario(
         filename=DIAGRAMS_DIR / "box1.scenario.yaml",
@@ -32,7 +32,7 @@ def scenario():
 def _two_demo_models(scenario, mode: str, *, seed: int, style: str, **action_options):
     """Two perceived box1-open demos of a teacher style, a PCA goal model on them
     and the mode's action model: ``(demos, rep, hmm, values, model)``."""
-    from lfd_drake.teachers import TEACHER_STYLES
+    from lfd_drake.demos.teachers import TEACHER_STYLES
 
     torch.set_num_threads(1)
     demos = rl.RecordActionDemos(
@@ -255,7 +255,7 @@ def test_experiment_rl_is_registered_and_parses():
     import argparse
 
     from lfd_drake.experiments import EXPERIMENT_REGISTRARS, add_experiment_parser
-    from lfd_drake.experiments.rl import (
+    from lfd_drake.experiments.reinforcement import (
         RlSettings,
         _settings_from_args,
         format_table,

@@ -15,12 +15,12 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 
 from lfd_drake import DIAGRAMS_DIR, MODELS_DIR
-from lfd_drake.episode import EpisodeRunner
-from lfd_drake.panda import HOME_Q, PANDA_URDF, ensure_panda_model
-from lfd_drake.replay import MeshcatHtmlPaths, ReplayInMeshcat, TrajectoryLog
-from lfd_drake.scenario import LoadScenario, ScenarioError
-from lfd_drake.scripted import OBJECT_GEOMETRY
-from lfd_drake.station import (
+from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.sim.panda import HOME_Q, PANDA_URDF, ensure_panda_model
+from lfd_drake.sim.replay import MeshcatHtmlPaths, ReplayInMeshcat, TrajectoryLog
+from lfd_drake.sim.scenario import LoadScenario, ScenarioError
+from lfd_drake.sim.scripted import OBJECT_GEOMETRY
+from lfd_drake.sim.station import (
     ConfigurePackageMap,
     GetPlant,
     MakeControllerPlant,
@@ -197,7 +197,7 @@ def test_without_the_robot_the_lid_stays_put(box1_runner):
     # The same path far above the box touches nothing: the lid stays closed.
     from pydrake.math import RigidTransform
 
-    from lfd_drake.scripted import open_lid_keyposes, to_world
+    from lfd_drake.sim.scripted import open_lid_keyposes, to_world
 
     X_WO = box1_runner.Reset(np.random.default_rng(0), {"box1": 0.0})
     times, poses_O, _ = open_lid_keyposes(OBJECT_GEOMETRY["box1"])
@@ -207,7 +207,7 @@ def test_without_the_robot_the_lid_stays_put(box1_runner):
 
 
 def test_camera_sees_the_box(box1_scenario):
-    from lfd_drake.render import CaptureCameraImages
+    from lfd_drake.tools.render import CaptureCameraImages
 
     images = CaptureCameraImages(box1_scenario, seed=2)
     assert images["rgb"].shape == (480, 640, 3)
@@ -221,7 +221,7 @@ def test_camera_sees_the_box(box1_scenario):
 
 
 def test_depth_noise_is_seeded_and_kinect_like(box1_scenario):
-    from lfd_drake.station import DepthNoise
+    from lfd_drake.sim.station import DepthNoise
 
     noise = box1_scenario.depth_noise
     system = DepthNoise(noise, 64, 48, seed=5)
@@ -250,7 +250,7 @@ def test_depth_noise_equals_its_formula(box1_scenario):
     """The in-place computation is the documented model, number for number."""
     import zlib
 
-    from lfd_drake.station import DepthNoise
+    from lfd_drake.sim.station import DepthNoise
 
     c = box1_scenario.depth_noise
     rng = np.random.default_rng(0)
@@ -316,7 +316,7 @@ def test_scenario_errors_name_the_file_and_field(tmp_path):
 
 
 def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
-    from lfd_drake.scenario import DumpScenario
+    from lfd_drake.sim.scenario import DumpScenario
 
     fast = LoadScenario(filename=DIAGRAMS_DIR / "box1_fast.scenario.yaml")
     full = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
@@ -341,7 +341,7 @@ def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
 
 
 def test_panda_visual_meshes_have_at_most_the_scenario_faces():
-    from lfd_drake.panda import ensure_panda_model
+    from lfd_drake.sim.panda import ensure_panda_model
 
     def faces(path):
         return sum(line.startswith("f ") for line in path.read_text().splitlines())
@@ -399,7 +399,7 @@ NEW_OBJECTS = ("sqr1", "oct1", "drawer")
 def test_drawer_geometry_table_matches_the_model():
     import re
 
-    from lfd_drake.scripted import DRAWER_GEOMETRY
+    from lfd_drake.sim.scripted import DRAWER_GEOMETRY
 
     plant, parser = _parser()
     parser.AddModels(str(MODELS_DIR / "drawer.sdf"))
@@ -432,8 +432,8 @@ def test_drawer_geometry_table_matches_the_model():
 @pytest.mark.parametrize("skill", ["open", "close"])
 @pytest.mark.parametrize("object_name", NEW_OBJECTS)
 def test_new_objects_scripted_path_reaches_success(object_name, skill):
-    from lfd_drake.scripted import StartOpening
-    from lfd_drake.teachers import LabelOutcome
+    from lfd_drake.demos.teachers import LabelOutcome
+    from lfd_drake.sim.scripted import StartOpening
 
     scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)

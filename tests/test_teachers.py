@@ -14,12 +14,8 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
 from lfd_drake import DIAGRAMS_DIR, MODELS_DIR
-from lfd_drake.episode import EpisodeRunner
-from lfd_drake.scenario import LoadScenario
-from lfd_drake.scripted import OBJECT_GEOMETRY, LidPathParams, lid_path
-from lfd_drake.station import SolveInverseKinematics
-from lfd_drake.systems import MakePosePath
-from lfd_drake.teachers import (
+from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.demos.teachers import (
     CLOSE_SUCCESS_ANGLE,
     MAX_DISPLACEMENT,
     NEAR_MISS,
@@ -37,6 +33,10 @@ from lfd_drake.teachers import (
     Teacher,
     TeacherStyle,
 )
+from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.scripted import OBJECT_GEOMETRY, LidPathParams, lid_path
+from lfd_drake.sim.station import SolveInverseKinematics
+from lfd_drake.sim.systems import MakePosePath
 
 SKILLS = ("open", "close")
 
@@ -258,7 +258,7 @@ def _wall_face(sdf: str, collision: str, axis: int, sign: int) -> float:
 def test_plans_stay_within_reach(box1_scenario):
     from pydrake.math import RigidTransform, RollPitchYaw
 
-    from lfd_drake.station import MakeControllerPlant
+    from lfd_drake.sim.station import MakeControllerPlant
 
     plant = MakeControllerPlant(box1_scenario)
     obj = box1_scenario.objects[0]
@@ -426,7 +426,7 @@ def drawer_runner():
 
 
 def test_drawer_thresholds_kinds_and_labels():
-    from lfd_drake.teachers import (
+    from lfd_drake.demos.teachers import (
         DRAWER_CLOSE_SUCCESS,
         DRAWER_OPEN_SUCCESS,
         NearMissKinds,
@@ -466,7 +466,7 @@ def test_drawer_thresholds_kinds_and_labels():
 def test_drawer_demonstrations_are_labelled_by_physics(
     drawer_runner, skill, kind, style, caplog
 ):
-    from lfd_drake.teachers import NearMissKinds, SuccessThreshold
+    from lfd_drake.demos.teachers import NearMissKinds, SuccessThreshold
 
     caplog.set_level(logging.WARNING)
     demo = RecordDemonstration(

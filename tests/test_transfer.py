@@ -21,7 +21,7 @@ import pytest
 import torch
 from test_experiment_monitoring import _progress_demo
 
-from lfd_drake.dataset import DemoSet
+from lfd_drake.data.dataset import DemoSet
 from lfd_drake.experiments import add_experiment_parser
 from lfd_drake.experiments.monitoring import (
     JobSpec,
@@ -432,8 +432,8 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
 def _write_rgb_sidecars(data_dir: Path) -> None:
     """A second feature domain of the same frames: 48-D features, a nonlinear and
     noisier function of the same progress (as stored in the PCAE features)."""
-    from lfd_drake.dataset import load_dataset
-    from lfd_drake.dataset_features import _write_sidecar, features_path, source_crc
+    from lfd_drake.data.dataset import load_dataset
+    from lfd_drake.data.features import _write_sidecar, features_path, source_crc
 
     w = np.random.default_rng(11).normal(size=(128, 48)) / np.sqrt(128)
     by_set: dict[tuple, dict[int, dict]] = {}

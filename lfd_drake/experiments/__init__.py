@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import Any
 
 from lfd_drake.experiments.monitoring import register_monitoring
-from lfd_drake.experiments.rl import register_rl
+from lfd_drake.experiments.reinforcement import register_rl
 from lfd_drake.experiments.transfer import register_transfer
 
 __all__ = ["EXPERIMENT_REGISTRARS", "add_experiment_parser"]

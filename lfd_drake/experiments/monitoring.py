@@ -221,17 +221,17 @@ def load_tasks(
     an unknown name is a ``ValueError``. ``only_agreeing``: drop demos whose physics
     outcome disagreed with their label. Demos with fewer than ``min_frames``
     observed frames are dropped. Unreadable files / demos are warned about and
-    skipped (see :mod:`lfd_drake.dataset`).
+    skipped (see :mod:`lfd_drake.data.dataset`).
 
     ``features``: the perceptual features to learn from (thesis 6.2): ``"pcae"``
     (stored with the demos), or ``"vfh"``, ``"gasd"``, ``"rgb"`` from the side-car
-    files of ``lfd-drake dataset features`` (:mod:`lfd_drake.dataset_features`);
+    files of ``lfd-drake dataset features`` (:mod:`lfd_drake.data.features`);
     frames the re-rendered segmentation missed are dropped for the cloud
     descriptors. Without ``sets``, a set with no side-car file is skipped with a
     warning; a named set's missing side-car or demo is a ``ValueError`` naming it.
     """
-    from lfd_drake.dataset import DatasetFileError, load_dataset
-    from lfd_drake.dataset_features import (
+    from lfd_drake.data.dataset import DatasetFileError, load_dataset
+    from lfd_drake.data.features import (
         FEATURE_KINDS,
         features_path,
         load_feature_kind,

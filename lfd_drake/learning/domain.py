@@ -32,7 +32,7 @@ API (for ``lfd_drake.experiments.transfer --setting domain`` and anyone else)::
     model = adapted.to_thesis_model()          # a ThesisModel whose encoder is the
     #   adapted one (input width D_target), Decoder / NSP copied from the source;
     #   works wherever a fitted ThesisModel is expected for encoding (e.g.
-    #   lfd_drake.learning_systems.LatentEncoder). Its decoder still reconstructs
+    #   lfd_drake.rl.systems.LatentEncoder). Its decoder still reconstructs
     #   the *source* features, so do not ``fit`` it on target data.
 
 Training: inputs standardised per feature with the target training frames' mean /

@@ -22,7 +22,7 @@ class StaticCameraRig:
     context, the plant and camera sub-contexts, the depth-noise system (None when
     the scenario has none), and the object's segmenter, pose estimator, base body
     and outcome joint. Shared by :class:`PerceptionProbe` and
-    :class:`lfd_drake.dataset_features.FrameRenderer`.
+    :class:`lfd_drake.data.features.FrameRenderer`.
     """
 
     def __init__(self, station, scenario, object_name: str) -> None:
@@ -33,7 +33,7 @@ class StaticCameraRig:
             RobotLabels,
             SegmentationConfigFor,
         )
-        from lfd_drake.station import GetPlant
+        from lfd_drake.sim.station import GetPlant
 
         self.scenario = scenario
         self.object_name = object_name
@@ -76,7 +76,7 @@ class PerceptionProbe(StaticCameraRig):
 
     def __init__(self, scenario, object_name: str, pcae=None) -> None:
         from lfd_drake.perception.systems import PointCloudEncoder
-        from lfd_drake.station import MakeControllerPlant, MakeStation
+        from lfd_drake.sim.station import MakeControllerPlant, MakeStation
 
         super().__init__(MakeStation(scenario), scenario, object_name)
         self.encoder = PointCloudEncoder(pcae) if pcae is not None else None
@@ -94,8 +94,8 @@ class PerceptionProbe(StaticCameraRig):
         """Renders one view; returns images, ground truth and perception outputs."""
         from pydrake.math import RigidTransform, RollPitchYaw
 
-        from lfd_drake.scripted import GeometryOf, object_path, to_world
-        from lfd_drake.station import ResetRobot, SolveInverseKinematics
+        from lfd_drake.sim.scripted import GeometryOf, object_path, to_world
+        from lfd_drake.sim.station import ResetRobot, SolveInverseKinematics
 
         o = self.obj
         if X_WO is None:

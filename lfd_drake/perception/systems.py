@@ -573,7 +573,7 @@ def LoadPcae(path: str | Path | None = None):
 
 def RobotLabels(station, robot: str = "panda") -> list[int]:
     """Render labels of the robot's geometry (for the self-filter)."""
-    from lfd_drake.station import GetPlant
+    from lfd_drake.sim.station import GetPlant
 
     plant = GetPlant(station)
     scene_graph = station.GetSubsystemByName("scene_graph")
@@ -602,7 +602,7 @@ def SegmentationConfigFor(scenario, object_name: str) -> SegmentationConfig:
 
 def PoseConfigFor(scenario, object_name: str) -> PoseConfig:
     """Pose settings with the object's yaw prior and footprint."""
-    from lfd_drake.scripted import GeometryOf
+    from lfd_drake.sim.scripted import GeometryOf
 
     obj = next(o for o in scenario.objects if o.name == object_name)
     try:

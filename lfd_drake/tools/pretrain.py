@@ -52,9 +52,9 @@ def RenderObjectClouds(
         RobotLabels,
         SegmentationConfigFor,
     )
-    from lfd_drake.scenario import LoadScenario
-    from lfd_drake.scripted import OBJECT_GEOMETRY
-    from lfd_drake.station import GetPlant, MakeStation, ResetRobot
+    from lfd_drake.sim.scenario import LoadScenario
+    from lfd_drake.sim.scripted import OBJECT_GEOMETRY
+    from lfd_drake.sim.station import GetPlant, MakeStation, ResetRobot
 
     scenario = LoadScenario(
         filename=scenario_file, data="cameras: {camera: {rgb: false}}"

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd_drake import DIAGRAMS_DIR
-from lfd_drake.scenario import LoadScenario
+from lfd_drake.sim.scenario import LoadScenario
 
 
 def _pin_cores(cores: int) -> list[int]:
@@ -43,7 +43,7 @@ def bench_station(
     - ``render_ms_per_frame``: depth + label render time per camera sample, and
       ``render_ms`` per image kind measured alone.
     """
-    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.demos.episode import EpisodeRunner
 
     base = LoadScenario(filename=scenario_file)
     obj = object_name or base.objects[0].name
@@ -88,7 +88,7 @@ def bench_station(
 def _render_ms(scenario, cam: str, samples: int) -> dict:
     from pydrake.systems.analysis import Simulator
 
-    from lfd_drake.station import MakeStation, RandomizeObjects, ResetRobot
+    from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
 
     station = MakeStation(scenario)
     sim = Simulator(station)
@@ -132,7 +132,7 @@ def bench_perception(
     """
     from lfd_drake.perception.evaluate import PerceptionProbe
     from lfd_drake.perception.systems import LoadPcae
-    from lfd_drake.pretrain import LidAngleProbe
+    from lfd_drake.tools.pretrain import LidAngleProbe
 
     pcae = LoadPcae(pcae_path)
     ious, pos, yaw, ms, removed = [], [], [], [], []
@@ -264,12 +264,13 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
     the loop). Returns them and a description of where they came from."""
     from pathlib import Path
 
-    from lfd_drake import REPO_DIR, rl
+    from lfd_drake import REPO_DIR
+    from lfd_drake.rl import search as rl
 
     root = Path(data) if data is not None else REPO_DIR / "data" / "standard"
     path = root / f"{BENCH_DATA}.h5"
     if path.exists():
-        from lfd_drake.dataset import load_dataset
+        from lfd_drake.data.dataset import load_dataset
 
         found = load_dataset(
             root, "box1", "open", "continuous", "positive", clouds=False
@@ -283,7 +284,7 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
         ]
         where = f"{path}: first {n} positives"
         return pairs, rl.ActionDemosFromDataset(demos), where
-    from lfd_drake.teachers import TEACHER_STYLES
+    from lfd_drake.demos.teachers import TEACHER_STYLES
 
     scenario = LoadScenario(
         filename=DIAGRAMS_DIR / "box1.scenario.yaml",
@@ -314,7 +315,7 @@ def MakeBenchRolloutSpec(
     seed: int = 0,
     scenario: str | Path | None = None,
 ) -> tuple[object, dict]:
-    """The :class:`~lfd_drake.rl.RolloutSpec` the rollout benchmark runs: box1
+    """The :class:`~lfd_drake.rl.search.RolloutSpec` the rollout benchmark runs: box1
     open, continuous, the goal model ``method`` trained for ``epochs`` on
     ``demos`` positives (:func:`_bench_positives`), a DMP (20 bases) fitted to
     their actions, lasting ``duration`` seconds (default: the demos' mean), in
@@ -323,7 +324,7 @@ def MakeBenchRolloutSpec(
     quality does not matter for speed; its architecture does."""
     import dataclasses as dc
 
-    from lfd_drake import rl
+    from lfd_drake.rl import search as rl
 
     pairs, action_demos, where = _bench_positives(data, demos, seed)
     rep, hmm, values, _ = rl.TrainGoalModel(
@@ -373,7 +374,7 @@ def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
     """One rollout in a worker (diagram built once per worker) and what it cost."""
     import resource
 
-    from lfd_drake import rl
+    from lfd_drake.rl import search as rl
 
     cpu = time.process_time()
     res = rl._RolloutJob(spec, theta, rng_seed, keep_trajectory=False)
@@ -398,9 +399,9 @@ def profile_rollout(spec, path: str | Path, *, seed: int = 0) -> dict:
     import io
     import pstats
 
-    from lfd_drake import rl
     from lfd_drake.execution import single_thread
     from lfd_drake.fileio import atomic_write_text
+    from lfd_drake.rl import search as rl
 
     path = Path(path)
     if path.exists():

@@ -34,7 +34,7 @@ from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lfd_drake.fileio import atomic_write_bytes
-from lfd_drake.scenario import DumpScenario, LoadScenario, Scenario
+from lfd_drake.sim.scenario import DumpScenario, LoadScenario, Scenario
 
 #: Format version written into every trajectory file.
 TRAJECTORY_FORMAT = 1
@@ -141,7 +141,7 @@ def _positions_of_state(scenario: Scenario, num_states: int) -> int:
 
 
 def _make_plant(scenario: Scenario, builder: DiagramBuilder | None = None):
-    from lfd_drake.station import ConfigurePackageMap
+    from lfd_drake.sim.station import ConfigurePackageMap
 
     builder = builder or DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(

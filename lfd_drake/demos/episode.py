@@ -1,7 +1,7 @@
 """One built diagram that runs many episodes: station + pose trajectory + logging.
 
 :class:`EpisodeRunner` builds the station once with a
-:class:`~lfd_drake.systems.PoseTrajectorySource` on ``panda.X_WE_desired``, and
+:class:`~lfd_drake.sim.systems.PoseTrajectorySource` on ``panda.X_WE_desired``, and
 for each episode resets a fresh context (object pose and opening drawn from the
 scenario's seeded distribution, robot put at the path's first pose by IK), swaps
 in the episode's path and simulates it. Demonstration recording, scripted checks,
@@ -20,16 +20,16 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from lfd_drake.replay import AddTrajectoryLogger, TrajectoryLog
-from lfd_drake.scenario import Scenario
-from lfd_drake.scripted import (
+from lfd_drake.sim.replay import AddTrajectoryLogger, TrajectoryLog
+from lfd_drake.sim.scenario import Scenario
+from lfd_drake.sim.scripted import (
     GeometryOf,
     LidPathParams,
     StartOpening,
     object_path,
     to_world,
 )
-from lfd_drake.station import (
+from lfd_drake.sim.station import (
     GetPlant,
     MakeControllerPlant,
     MakeStation,
@@ -37,7 +37,7 @@ from lfd_drake.station import (
     ResetRobot,
     SolveInverseKinematics,
 )
-from lfd_drake.systems import MakePosePath, PoseTrajectorySource
+from lfd_drake.sim.systems import MakePosePath, PoseTrajectorySource
 
 
 def AddEpisodeStation(
@@ -49,7 +49,7 @@ def AddEpisodeStation(
     camera_holds: bool = True,
 ):
     """Adds the station (named ``station``, see
-    :func:`~lfd_drake.station.MakeStation`) to ``builder`` and exports its robot
+    :func:`~lfd_drake.sim.station.MakeStation`) to ``builder`` and exports its robot
     inputs as the diagram's ``gripper`` (``{robot}.gripper_width_desired``) and
     ``use_robot_state`` (``{robot}.use_robot_state``), the two inputs every
     episode fixes in its context. The caller connects a trajectory source to
@@ -119,7 +119,7 @@ class EpisodeRunner:
             pcae: the PCAE encoder (default: the shipped weights).
             cloud_points: also record the segmented cloud, resampled to this many
                 points in the perceived object frame (0: no clouds).
-            camera_holds: see :func:`~lfd_drake.station.MakeStation`; a recorder
+            camera_holds: see :func:`~lfd_drake.sim.station.MakeStation`; a recorder
                 that samples perception at given times renders only then with
                 False.
         """

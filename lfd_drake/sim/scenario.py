@@ -26,7 +26,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
-from lfd_drake.panda import HOME_Q, VISUAL_MAX_FACES
+from lfd_drake.sim.panda import HOME_Q, VISUAL_MAX_FACES
 
 
 class ScenarioError(ValueError):
@@ -38,7 +38,7 @@ class ObjectConfig:
     """An articulated object of interest on the table.
 
     The pose of ``base_body`` is drawn uniformly from the ranges at every
-    :func:`lfd_drake.station.RandomizeObjects` call (x, y in metres in the world
+    :func:`lfd_drake.sim.station.RandomizeObjects` call (x, y in metres in the world
     frame, yaw in degrees about world z).
     """
 
@@ -119,7 +119,7 @@ def _default_plant_config() -> MultibodyPlantConfig:
 
 @dc.dataclass
 class Scenario:
-    """Everything :func:`lfd_drake.station.MakeStation` needs to build a station.
+    """Everything :func:`lfd_drake.sim.station.MakeStation` needs to build a station.
 
     ``base``: another scenario file (relative to this one) whose values this file
     starts from and overrides field by field, e.g. a camera at another resolution

@@ -10,7 +10,7 @@ Behind the perception chain (:func:`lfd_drake.perception.systems.AddPerceptionCh
 and the learned policies drive ``panda.X_WE_desired`` through
 :class:`DmpTrajectorySource` (a :class:`~lfd_drake.learning.dmp.PoseDmp` rollout)
 or :class:`KeyframeTrajectorySource` (the keyframe HMM and its splines), both
-:class:`~lfd_drake.systems.PoseTrajectorySource` s whose path is rebuilt into the
+:class:`~lfd_drake.sim.systems.PoseTrajectorySource` s whose path is rebuilt into the
 context per rollout, so one built diagram serves a whole policy search.
 
 **Sampling.** The station's camera images are zero-order holds sampled at
@@ -58,7 +58,7 @@ from pydrake.trajectories import PiecewisePose
 from scipy.special import logsumexp
 
 from lfd_drake.learning.goal_model import ForwardFilter, GoalHMM, MonitorResult
-from lfd_drake.systems import MakePosePath, PoseTrajectorySource
+from lfd_drake.sim.systems import MakePosePath, PoseTrajectorySource
 
 __all__ = [
     "DEFAULT_PERIOD",
@@ -717,7 +717,7 @@ class DmpTrajectorySource(_ObjectFramePathSource):
     The DMP (fitted on ``X_OE`` poses, the action frame) is rolled out over
     ``duration`` seconds (``tau = duration``) every ``dt`` in the object frame;
     the samples are mapped to the world, ``X_WE = X_WO @ X_OE(t)``, and joined by
-    :func:`~lfd_drake.systems.MakePosePath` (cubic position, SLERP orientation),
+    :func:`~lfd_drake.sim.systems.MakePosePath` (cubic position, SLERP orientation),
     so at the sample times the output is the rollout exactly. Before
     ``start_time`` the first pose is held, after ``start_time + duration`` the
     last.

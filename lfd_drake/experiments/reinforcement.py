@@ -8,18 +8,18 @@ One *run* of one *method* (:func:`run_one`):
 
 1. **Goal model.** The method's representation (ours / PCA / UMAP) and a goal HMM
    are trained on the task's positive demonstrations as in the monitoring
-   experiment (:func:`lfd_drake.rl.TrainGoalModel`; all positives train, "ours"
+   experiment (:func:`lfd_drake.rl.search.TrainGoalModel`; all positives train, "ours"
    selects its epoch by telling them from their reversals); the MRP values turn
    it into the reward.
 2. **Action model.** A DMP (continuous) or keyframe HMM (keyframe) is fitted to
    demonstrations of a deliberately imperfect teacher
-   (:func:`lfd_drake.rl.ImperfectTeacherStyle`: its sweep stops just short of
+   (:func:`lfd_drake.rl.search.ImperfectTeacherStyle`: its sweep stops just short of
    tipping the lid), so the initial greedy execution tends to fail.
-3. **Policy search.** :func:`lfd_drake.rl.RunPolicySearch` in Drake: greedy
+3. **Policy search.** :func:`lfd_drake.rl.search.RunPolicySearch` in Drake: greedy
    execution before and after each episode, PI2-ES-Cov on the learned return.
 
 The positives come from ``--data DIR`` (a dataset with the task's set) or are
-recorded into ``OUT/demos`` (:mod:`lfd_drake.recorder`, resumable); the imperfect
+recorded into ``OUT/demos`` (:mod:`lfd_drake.demos.recorder`, resumable); the imperfect
 teacher's demonstrations are recorded once into ``OUT/imperfect_{task}.json`` and
 shared by every method and run (so runs differ by the representation's, the
 search's and the poses' seeds, all ``seed`` = the run number).
@@ -91,7 +91,7 @@ class RlSettings:
     hmm_restarts: int = 3
     #: Action model: DMP bases (None: 20 open / 10 close).
     n_bases: int | None = None
-    #: Policy search (lfd_drake.rl.RlConfig).
+    #: Policy search (lfd_drake.rl.search.RlConfig).
     n_episodes: int = 5
     n_rollouts: int = 6
     n_elites: int = 5
@@ -99,7 +99,7 @@ class RlSettings:
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
     #: x 1.41) because a handful of demos of one teacher vary little.
     exploration_scale: float = 2.0
-    #: Keyframe mode's return (``lfd_drake.rl.KEYFRAME_RETURNS``): the sum of the
+    #: Keyframe mode's return (``lfd_drake.rl.search.KEYFRAME_RETURNS``): the sum of the
     #: keyframes' POMRP rewards (the thesis), their mean, or the last one.
     keyframe_return: str = "sum"
     save_rollouts: bool = False
@@ -143,7 +143,7 @@ class RlSettings:
         return f"{self.object}_{self.skill}_{self.mode}"
 
     def rl_config(self, seed: int) -> Any:
-        from lfd_drake.rl import RlConfig
+        from lfd_drake.rl.search import RlConfig
 
         return RlConfig(
             n_episodes=self.n_episodes,
@@ -158,7 +158,7 @@ class RlSettings:
 
 
 def _scenario(settings: RlSettings) -> Any:
-    from lfd_drake.scenario import LoadScenario
+    from lfd_drake.sim.scenario import LoadScenario
 
     # No colour images: perception uses depth and labels only.
     return LoadScenario(
@@ -178,14 +178,14 @@ def prepare_demos(
     execution: dict[str, Any] | None = None,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[Any], dict]:
     """The task's positives (``(features, actions)``, observed frames) and the
-    imperfect teacher's :class:`~lfd_drake.rl.ActionDemo` s; records what is
+    imperfect teacher's :class:`~lfd_drake.rl.search.ActionDemo` s; records what is
     missing (module docstring), the positives with ``execution`` (``backend``,
     ``workers``, ``address`` of :func:`lfd_drake.execution.run_jobs`; default
     serial). Returns them and timings."""
     import torch
 
     from lfd_drake.experiments.monitoring import load_tasks
-    from lfd_drake.rl import (
+    from lfd_drake.rl.search import (
         ImperfectTeacherStyle,
         LoadActionDemos,
         RecordActionDemos,
@@ -197,7 +197,7 @@ def prepare_demos(
     info: dict[str, Any] = {}
     t0 = time.perf_counter()
     if data is None:
-        from lfd_drake.recorder import MakeJobs, RecordSet
+        from lfd_drake.demos.recorder import MakeJobs, RecordSet
 
         data = out / "demos"
         jobs = MakeJobs(
@@ -268,11 +268,11 @@ def run_one(
     """Goal model, action model and policy search of one (method, seed); the RL
     state and replays go to ``out`` (resumed when there). Returns a record.
     ``rollout_workers`` > 1 runs each episode's rollouts in that many local
-    processes (the same results, :func:`lfd_drake.rl.RunPolicySearch`; inside a
+    processes (the same results, :func:`lfd_drake.rl.search.RunPolicySearch`; inside a
     worker of the runs' own pool they run serially)."""
     import torch
 
-    from lfd_drake.rl import (
+    from lfd_drake.rl.search import (
         FitActionModel,
         RolloutDiagram,
         RunPolicySearch,
@@ -525,9 +525,9 @@ def plot_lid_angles(rec: dict[str, Any], path: Path, title: str) -> bool:
 
 def _camera_view(settings: RlSettings, seed: int, path: Path) -> Path:
     """The camera's view of the scene at the start of an execution."""
-    from lfd_drake.render import CaptureCameraImages, SaveCameraFigure
-    from lfd_drake.rl import start_opening
-    from lfd_drake.scenario import LoadScenario
+    from lfd_drake.rl.search import start_opening
+    from lfd_drake.sim.scenario import LoadScenario
+    from lfd_drake.tools.render import CaptureCameraImages, SaveCameraFigure
 
     scenario = LoadScenario(filename=settings.scenario_file)
     images = CaptureCameraImages(
@@ -775,13 +775,13 @@ def scripted_reference_main(args: argparse.Namespace, skill: str) -> int:
     from pydrake.geometry import StartMeshcat
 
     from lfd_drake import DIAGRAMS_DIR
-    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.demos.episode import EpisodeRunner
+    from lfd_drake.demos.teachers import LabelOutcome
     from lfd_drake.fileio import atomic_write_text
-    from lfd_drake.render import CaptureCameraImages, SaveCameraFigure
-    from lfd_drake.replay import ReplayInMeshcat
-    from lfd_drake.rl import start_opening
-    from lfd_drake.scenario import LoadScenario
-    from lfd_drake.teachers import LabelOutcome
+    from lfd_drake.rl.search import start_opening
+    from lfd_drake.sim.replay import ReplayInMeshcat
+    from lfd_drake.sim.scenario import LoadScenario
+    from lfd_drake.tools.render import CaptureCameraImages, SaveCameraFigure
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@ The thesis (sections 3.2 and 5.2) collects, per object and skill, as many
 *near-miss* demonstrations as positives from two to four people, given as keyframe
 or continuous demonstrations by guiding the robot's end-effector. Here a
 :class:`Teacher` plays one person: a named :class:`TeacherStyle` is a distribution
-over the knobs of the scripted lid paths (:class:`~lfd_drake.scripted.LidPathParams`:
+over the knobs of the scripted lid paths
+(:class:`~lfd_drake.sim.scripted.LidPathParams`:
 phase durations, stand-off and approach height, the opening pitch, sweep end
 angle, press depth, where along the lid and how far off-centre the finger works,
 pauses) plus hand jitter (smooth low-frequency noise on the waypoint positions),
@@ -22,7 +23,7 @@ part way, the finger slipping up off the handle, or pulled past the stop draggin
 the cabinet; pushed part way, slipping over the handle, or shoving the cabinet back.
 
 :func:`RecordDemonstration` runs a plan through an
-:class:`~lfd_drake.episode.EpisodeRunner` and labels the outcome from physics
+:class:`~lfd_drake.demos.episode.EpisodeRunner` and labels the outcome from physics
 (:func:`LabelOutcome`: final lid angle and how far the box moved). A recording
 whose label disagrees with its intent (a "positive" that fails, a "near-miss" that
 succeeds or that never got close) is re-drawn with the next sub-seed, up to
@@ -47,9 +48,9 @@ from collections.abc import Callable
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from lfd_drake.episode import EpisodeResult, EpisodeRunner
-from lfd_drake.replay import TrajectoryLog
-from lfd_drake.scripted import (
+from lfd_drake.demos.episode import EpisodeResult, EpisodeRunner
+from lfd_drake.sim.replay import TrajectoryLog
+from lfd_drake.sim.scripted import (
     DrawerGeometry,
     GeometryOf,
     HingedLidGeometry,
@@ -80,7 +81,7 @@ PATH_RATE = 20.0
 POSITIVE = "positive"
 NEAR_MISS = "near_miss"
 
-#: Finger (closed) half-thickness, as in :mod:`lfd_drake.scripted`.
+#: Finger (closed) half-thickness, as in :mod:`lfd_drake.sim.scripted`.
 _FINGER_HALF = 0.00875
 #: Phases in which the finger follows the lid (it may be marked "during the sweep").
 _ACTION_PHASES = ("sweep", "push", "lift")
@@ -1054,7 +1055,7 @@ def _teacher_timed_path(
     the hand is at rest at the first and last waypoint and on both ends of a hold
     (two equal consecutive waypoints): a hold is a real stop. Orientations are
     slerped with the same ease at stops. Dense enough that the station's cubic
-    pose spline (:func:`~lfd_drake.systems.MakePosePath`) through the samples
+    pose spline (:func:`~lfd_drake.sim.systems.MakePosePath`) through the samples
     follows this timing, instead of overshooting holds.
     """
     t = np.asarray(times, dtype=float)
@@ -1171,7 +1172,7 @@ def LabelOutcome(
 
 
 def OutcomeOf(result: EpisodeResult, object_name: str, skill: str) -> Outcome:
-    """Labels an :class:`~lfd_drake.episode.EpisodeResult` with :func:`LabelOutcome`."""
+    """Labels an :class:`~lfd_drake.demos.episode.EpisodeResult` by physics."""
     log = result.openings[object_name]
     final = result.final_opening[object_name]
     moved = result.object_displacement[object_name]
@@ -1188,15 +1189,15 @@ def OutcomeOf(result: EpisodeResult, object_name: str, skill: str) -> Outcome:
 @dc.dataclass
 class TeacherDemonstration:
     """A recorded, physics-labelled demonstration (before it goes to the dataset:
-    :mod:`lfd_drake.recorder` turns it into a
-    :class:`lfd_drake.dataset.Demonstration`).
+    :mod:`lfd_drake.demos.recorder` turns it into a
+    :class:`lfd_drake.data.dataset.Demonstration`).
 
     ``openings`` (the lid angle at ``opening_times``), ``X_WO`` and the outcome
     fields are ground truth, for evaluation only. ``trajectory`` is the plant's
     positions over time for replay (None when the runner does not record).
     ``rejected`` says why earlier draws of this index were re-drawn. ``frames``
     holds what was sampled at the recorder's times (see
-    :class:`lfd_drake.episode.EpisodeResult`), when it asked for any.
+    :class:`lfd_drake.demos.episode.EpisodeResult`), when it asked for any.
     """
 
     plan: DemoPlan
@@ -1227,7 +1228,7 @@ class TeacherDemonstration:
 
     @property
     def near_miss_kind(self) -> str:
-        """The near-miss kind, ``""`` for a positive (as :mod:`lfd_drake.dataset`)."""
+        """The near-miss kind, ``""`` for a positive (as in :mod:`~lfd_drake.data`)."""
         return "" if self.intent == POSITIVE else self.kind
 
     @property

@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.demos.recorder import MakeJobs, RecordJob, RecordSet
 from lfd_drake.fileio import atomic_write_text
-from lfd_drake.recorder import MakeJobs, RecordJob, RecordSet
 
 
 @dc.dataclass
@@ -49,8 +49,8 @@ def LoadDatasetSpec(filename: "str | Path") -> DatasetSpec:
     """
     from pydrake.common.yaml import yaml_load_typed
 
-    from lfd_drake.dataset import MODES
-    from lfd_drake.teachers import NEAR_MISS_KINDS, TEACHER_STYLES
+    from lfd_drake.data.dataset import MODES
+    from lfd_drake.demos.teachers import NEAR_MISS_KINDS, TEACHER_STYLES
 
     skills = tuple(sorted(NEAR_MISS_KINDS))
     path = Path(filename)
@@ -132,7 +132,7 @@ def JobsFromSpec(
 def build_main(args) -> int:
     """``lfd-drake dataset build SPEC --out DIR [--workers J] [--backend B]
     [--address A] [--replays]``."""
-    from lfd_drake.dataset import summarize
+    from lfd_drake.data.dataset import summarize
     from lfd_drake.execution import backend_options
 
     spec = LoadDatasetSpec(args.spec)

@@ -16,21 +16,21 @@ path's end plus ``settle`` seconds.
 Reward and verdict come only from what the robot perceives:
 
 * ``continuous`` mode: the frames are the camera's 10 Hz ticks, processed online by
-  :class:`~lfd_drake.learning_systems.HmmReward` (forward-filtered POMRP reward;
+  :class:`~lfd_drake.rl.systems.HmmReward` (forward-filtered POMRP reward;
   the return is its ``episode_return`` at the end) and
-  :class:`~lfd_drake.learning_systems.HmmMonitor` (verdict: ``Verdict``, the goal
+  :class:`~lfd_drake.rl.systems.HmmMonitor` (verdict: ``Verdict``, the goal
   model's batch rule on the observed latents).
 * ``keyframe`` mode: the goal model was learned on the perception at the teacher's
   keyframes, so the frames are the perception at the generated keyframes' times
-  (plus :data:`~lfd_drake.recorder.KEYFRAME_SAMPLE_DELAY`, as the recorder samples
+  (plus :data:`~lfd_drake.demos.recorder.KEYFRAME_SAMPLE_DELAY`, as the recorder samples
   them); the cameras render on demand, the latents are read from the
-  :class:`~lfd_drake.learning_systems.LatentEncoder` at those times and the POMRP
+  :class:`~lfd_drake.rl.systems.LatentEncoder` at those times and the POMRP
   return is :func:`~lfd_drake.learning.reward.episode_return` of
   :func:`~lfd_drake.learning.reward.forward_beliefs` on them (the same computation
   as ``HmmReward``, which samples periodically).
 
 The ground truth (``{object}.lid_angle``, ``{object}.ground_truth_X_WO``) is read
-only after the run, to report success (:func:`~lfd_drake.teachers.LabelOutcome`)
+only after the run, to report success (:func:`~lfd_drake.demos.teachers.LabelOutcome`)
 and the monitor's accuracy; nothing that learns sees it.
 
 :func:`RunPolicySearch` is the thesis's schedule: a greedy (mean-parameter)
@@ -41,7 +41,7 @@ episodes of ``n_rollouts`` (6) rollouts, PI2-ES-Cov
 state (search state with its Generator, every execution's record) is written
 atomically to ``OUT/rl_state.json``; a re-run resumes from there and continues
 bit-identically. Greedy executions (and with ``save_rollouts`` every rollout) are
-saved as :class:`~lfd_drake.replay.TrajectoryLog` files under ``OUT/replays``
+saved as :class:`~lfd_drake.sim.replay.TrajectoryLog` files under ``OUT/replays``
 (``lfd-drake replay --list OUT``) with a Meshcat HTML page each.
 
 The action models come from demonstrations (:func:`FitActionModel`); the front-door
@@ -82,7 +82,7 @@ from lfd_drake.learning.policy_search import (
     _to_json,
 )
 from lfd_drake.learning.reward import episode_return, forward_beliefs, step_rewards
-from lfd_drake.learning_systems import (
+from lfd_drake.rl.systems import (
     DEFAULT_PERIOD,
     SAMPLE_DELAY,
     AddGoalMonitor,
@@ -90,9 +90,9 @@ from lfd_drake.learning_systems import (
     KeyframeTrajectorySource,
     LatentEncoder,
 )
-from lfd_drake.replay import AddTrajectoryLogger, TrajectoryLog
-from lfd_drake.scenario import Scenario
-from lfd_drake.systems import PoseTrajectorySource
+from lfd_drake.sim.replay import AddTrajectoryLogger, TrajectoryLog
+from lfd_drake.sim.scenario import Scenario
+from lfd_drake.sim.systems import PoseTrajectorySource
 
 __all__ = [
     "IMPERFECT_SWEEP_TO",
@@ -131,8 +131,8 @@ EARLY_STOP_FRAMES = 3
 
 def start_opening(object_name: str, skill: str) -> float:
     """The opening an execution of ``skill`` starts from (closed / fully open lid
-    or pulled-out drawer: :func:`lfd_drake.scripted.StartOpening`)."""
-    from lfd_drake.scripted import StartOpening
+    or pulled-out drawer: :func:`lfd_drake.sim.scripted.StartOpening`)."""
+    from lfd_drake.sim.scripted import StartOpening
 
     return float(StartOpening(object_name, skill))
 
@@ -160,7 +160,7 @@ class ActionDemo:
 
 
 def ActionDemosFromDataset(demos: list[Any]) -> list[ActionDemo]:
-    """:class:`ActionDemo` s of :class:`lfd_drake.dataset.Demonstration` s."""
+    """:class:`ActionDemo` s of :class:`lfd_drake.data.dataset.Demonstration` s."""
     out = []
     for d in demos:
         mask = np.asarray(d.valid_mask, dtype=bool)
@@ -180,7 +180,7 @@ def ActionDemosFromDataset(demos: list[Any]) -> list[ActionDemo]:
 def ImperfectTeacherStyle(skill: str, base: str = "quick") -> Any:
     """A teacher style whose sweep ends just short of success (see
     :data:`IMPERFECT_SWEEP_TO`): ``base``'s habits otherwise."""
-    from lfd_drake.teachers import TEACHER_STYLES
+    from lfd_drake.demos.teachers import TEACHER_STYLES
 
     s = TEACHER_STYLES[base]
     lo_hi = IMPERFECT_SWEEP_TO[skill]
@@ -214,7 +214,7 @@ def RecordActionDemos(
     progress: bool = True,
 ) -> list[ActionDemo]:
     """Records ``n`` demonstrations of ``style`` (default the imperfect teacher)
-    with perception in the loop, as :mod:`lfd_drake.recorder` does, but keeps
+    with perception in the loop, as :mod:`lfd_drake.demos.recorder` does, but keeps
     every one whatever its outcome (an imperfect teacher's demos may fail).
 
     Keyframe mode samples at the keyframes, continuous mode at ``rate`` Hz; only
@@ -222,9 +222,9 @@ def RecordActionDemos(
     """
     from tqdm import tqdm
 
-    from lfd_drake.episode import EpisodeRunner
-    from lfd_drake.recorder import KEYFRAME_SAMPLE_DELAY
-    from lfd_drake.teachers import OutcomeOf, Teacher
+    from lfd_drake.demos.episode import EpisodeRunner
+    from lfd_drake.demos.recorder import KEYFRAME_SAMPLE_DELAY
+    from lfd_drake.demos.teachers import OutcomeOf, Teacher
 
     style = ImperfectTeacherStyle(skill) if style is None else style
     runner = EpisodeRunner(
@@ -465,7 +465,7 @@ class RolloutSpec:
     Drake objects are not pickled: a worker process rebuilds the diagram from
     this (:meth:`Build`, memoised per process by
     :func:`lfd_drake.execution.worker_cache` under :meth:`key`). ``scenario_yaml``
-    is the scenario as YAML text (:func:`~lfd_drake.scenario.DumpScenario`; a
+    is the scenario as YAML text (:func:`~lfd_drake.sim.scenario.DumpScenario`; a
     scenario file plus its inline layer loads to the same text), the learned
     parts are the fitted objects themselves (plain Python / numpy / torch).
     ``options`` are :class:`RolloutDiagram`'s keyword arguments other than
@@ -494,7 +494,7 @@ class RolloutSpec:
         **options: Any,
     ) -> RolloutSpec:
         """A spec from a scenario file and its inline YAML layer."""
-        from lfd_drake.scenario import DumpScenario, LoadScenario
+        from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
         scenario = LoadScenario(filename=scenario_file, data=data)
         return RolloutSpec(
@@ -530,7 +530,7 @@ class RolloutSpec:
 
     def Build(self, *, meshcat: Any = None) -> RolloutDiagram:
         """The :class:`RolloutDiagram` of this spec."""
-        from lfd_drake.scenario import LoadScenario
+        from lfd_drake.sim.scenario import LoadScenario
 
         return RolloutDiagram(
             LoadScenario(data=self.scenario_yaml),
@@ -612,9 +612,9 @@ class RolloutDiagram:
         keyframe_return: str = "sum",
         _spec: RolloutSpec | None = None,
     ) -> None:
-        from lfd_drake.episode import AddEpisodeStation
+        from lfd_drake.demos.episode import AddEpisodeStation
         from lfd_drake.perception.systems import AddPerceptionChain
-        from lfd_drake.station import MakeControllerPlant
+        from lfd_drake.sim.station import MakeControllerPlant
 
         self._spec = _spec
         self._spec_args = (
@@ -723,7 +723,7 @@ class RolloutDiagram:
     def spec(self) -> RolloutSpec:
         """What this diagram was built from, picklable (workers rebuild it)."""
         if self._spec is None:
-            from lfd_drake.scenario import DumpScenario
+            from lfd_drake.sim.scenario import DumpScenario
 
             scenario, *rest, options = self._spec_args
             if options["pcae"] is None:
@@ -741,8 +741,8 @@ class RolloutDiagram:
         """
         pose = self.chain.pose
         if self.mode == "continuous":
-            from lfd_drake.station import ResetRobot
-            from lfd_drake.systems import MakePosePath
+            from lfd_drake.sim.station import ResetRobot
+            from lfd_drake.sim.systems import MakePosePath
 
             look = context.Clone()
             # Hold the robot where it is while it looks.
@@ -810,13 +810,13 @@ class RolloutDiagram:
         frame's reward (the terminal states absorb); ground truth and verdict are
         those at the stop (the lid could still move in the skipped settling).
         """
-        from lfd_drake.recorder import KEYFRAME_SAMPLE_DELAY
-        from lfd_drake.station import (
+        from lfd_drake.demos.recorder import KEYFRAME_SAMPLE_DELAY
+        from lfd_drake.demos.teachers import LabelOutcome
+        from lfd_drake.sim.station import (
             RandomizeObjects,
             ResetRobot,
             SolveInverseKinematics,
         )
-        from lfd_drake.teachers import LabelOutcome
 
         wall = time.perf_counter()
         context = self.diagram.CreateDefaultContext()
@@ -924,7 +924,7 @@ class RolloutDiagram:
         moved = float(np.linalg.norm(p_end - p_start))
         traj = None
         if self.logger is not None:
-            from lfd_drake.station import GetPlant
+            from lfd_drake.sim.station import GetPlant
 
             meta = {
                 "object": self.object_name,
@@ -1028,7 +1028,7 @@ class _Replays:
     def save(self, name: str, traj: TrajectoryLog | None) -> dict:
         if self.dir is None or traj is None:
             return {}
-        from lfd_drake.replay import ReplayInMeshcat
+        from lfd_drake.sim.replay import ReplayInMeshcat
 
         npz = self.dir / f"{name}.npz"
         # A file of this name not recorded in the state belongs to an interrupted

@@ -25,7 +25,7 @@ def _add_render(sub) -> None:
     )
 
     def run(args):
-        from lfd_drake.render import render_main
+        from lfd_drake.tools.render import render_main
 
         return render_main(args)
 
@@ -47,7 +47,7 @@ def _add_replay(sub) -> None:
     )
 
     def run(args):
-        from lfd_drake.replay import replay_main
+        from lfd_drake.sim.replay import replay_main
 
         return replay_main(args)
 
@@ -96,7 +96,7 @@ def _add_bench(sub) -> None:
     p.add_argument("--json", action="store_true")
 
     def run(args):
-        from lfd_drake.bench import bench_main
+        from lfd_drake.tools.bench import bench_main
 
         return bench_main(args)
 
@@ -117,7 +117,7 @@ def _add_pretrain(sub) -> None:
     p.add_argument("--threads", type=int, default=2)
 
     def run(args):
-        from lfd_drake.pretrain import pretrain_main
+        from lfd_drake.tools.pretrain import pretrain_main
 
         return pretrain_main(args)
 
@@ -146,7 +146,7 @@ def _add_record(sub) -> None:
     add_backend_arguments(p)
 
     def run(args):
-        from lfd_drake.recorder import record_main
+        from lfd_drake.demos.recorder import record_main
 
         return record_main(args)
 
@@ -163,11 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub)
     _add_bench(sub)
     _add_pretrain(sub)
-    from lfd_drake.dataset import add_dataset_parser
+    from lfd_drake.data.dataset import add_dataset_parser
     from lfd_drake.experiments import add_experiment_parser
 
     dataset = add_dataset_parser(sub)
-    from lfd_drake.dataset_features import add_features_parser
+    from lfd_drake.data.features import add_features_parser
 
     add_features_parser(
         next(a for a in dataset._actions if isinstance(a, argparse._SubParsersAction))

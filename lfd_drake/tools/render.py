@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd_drake.fileio import save_figure
-from lfd_drake.scenario import LoadScenario, Scenario
+from lfd_drake.sim.scenario import LoadScenario, Scenario
 
 
 def CaptureCameraImages(
@@ -26,7 +26,7 @@ def CaptureCameraImages(
     """
     from pydrake.systems.analysis import Simulator
 
-    from lfd_drake.station import MakeStation, RandomizeObjects, ResetRobot
+    from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
 
     if camera not in scenario.cameras:
         raise ValueError(
@@ -181,7 +181,7 @@ def render_main(args) -> int:
     stats = {}
     if "label" in images and "depth" in images:
         station = images["station"]
-        from lfd_drake.station import GetPlant
+        from lfd_drake.sim.station import GetPlant
 
         plant = GetPlant(station)
         for obj in scenario.objects:

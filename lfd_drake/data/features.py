@@ -203,8 +203,8 @@ class FrameRenderer(StaticCameraRig):
     """
 
     def __init__(self, scenario_yaml: str, object_name: str, rgb: bool = True) -> None:
-        from lfd_drake.scenario import LoadScenario
-        from lfd_drake.station import MakeStation
+        from lfd_drake.sim.scenario import LoadScenario
+        from lfd_drake.sim.station import MakeStation
 
         scenario = LoadScenario(data=scenario_yaml)
         scenario = LoadScenario(
@@ -331,7 +331,7 @@ def compute_dataset_features(
     """
     from tqdm import tqdm
 
-    from lfd_drake.dataset import load_dataset
+    from lfd_drake.data.dataset import load_dataset
 
     kinds = _check_kinds(kinds)
     data_dir = Path(data_dir)
@@ -630,7 +630,7 @@ def format_comparison(result: dict[str, Any]) -> str:
 
 def _compare_cli(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m lfd_drake.dataset_features",
+        prog="python -m lfd_drake.data.features",
         description="Figure 6.3: compare monitoring runs with different features.",
     )
     p.add_argument(

@@ -2,11 +2,11 @@
 
 ``lfd-drake record --object box1 --skill close --mode keyframe --positives N
 --near-misses N --teachers 3 --seed S --out DIR [--workers J] [--backend B]``
-runs simulated teachers (:mod:`lfd_drake.teachers`) through the station with the
+runs simulated teachers (:mod:`lfd_drake.demos.teachers`) through the station with the
 perception chain in the loop (in parallel through :mod:`lfd_drake.execution`),
 samples what the robot perceives at the teacher's keyframes (keyframe mode) or at
 a fixed rate (continuous mode, default 10 Hz), labels each recording by physics and
-appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.dataset`).
+appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.data.dataset`).
 
 Re-running resumes: demonstrations already in the file are skipped (never
 overwritten unless ``--overwrite``). Demo indices are ``2 i`` for the i-th
@@ -71,7 +71,7 @@ def MakeJobs(
 ) -> list[RecordJob]:
     """The jobs of one set: teacher ``i % teachers`` gives demo ``i``; near-miss
     kinds cycle through the skill's kinds."""
-    from lfd_drake.teachers import TEACHER_STYLES, NearMissKinds
+    from lfd_drake.demos.teachers import TEACHER_STYLES, NearMissKinds
 
     styles = sorted(TEACHER_STYLES)
     if not 1 <= teachers <= len(styles):
@@ -104,10 +104,10 @@ def MakeJobs(
 
 def _runner(job: RecordJob):
     """The job's episode runner, built once per worker process."""
-    from lfd_drake.episode import EpisodeRunner
+    from lfd_drake.demos.episode import EpisodeRunner
     from lfd_drake.execution import worker_cache
     from lfd_drake.perception.systems import LoadPcae
-    from lfd_drake.scenario import LoadScenario
+    from lfd_drake.sim.scenario import LoadScenario
 
     def build():
         scenario = LoadScenario(
@@ -130,13 +130,13 @@ def _runner(job: RecordJob):
 def RecordOne(job: RecordJob):
     """Simulates, perceives and labels one demonstration (re-drawn on mismatch).
 
-    Returns a :class:`lfd_drake.dataset.Demonstration`.
+    Returns a :class:`lfd_drake.data.dataset.Demonstration`.
     """
     import torch
 
-    from lfd_drake.dataset import Demonstration
-    from lfd_drake.replay import DumpScenario
-    from lfd_drake.teachers import RecordDemonstration, Teacher
+    from lfd_drake.data.dataset import Demonstration
+    from lfd_drake.demos.teachers import RecordDemonstration, Teacher
+    from lfd_drake.sim.replay import DumpScenario
 
     torch.set_num_threads(1)
     runner = _runner(job)
@@ -227,7 +227,7 @@ def RecordSet(
     runs (a second one raises :class:`~lfd_drake.fileio.LockedError`; readers of
     the directory warn).
     """
-    from lfd_drake.dataset import RECORDING_LOCK
+    from lfd_drake.data.dataset import RECORDING_LOCK
     from lfd_drake.fileio import exclusive_lock
 
     out_dir = Path(out_dir)
@@ -249,7 +249,7 @@ def _record_set(
     progress: bool,
     batch: int,
 ) -> dict:
-    from lfd_drake.dataset import DemoSet
+    from lfd_drake.data.dataset import DemoSet
     from lfd_drake.execution import Job, choose_backend, iter_jobs
 
     backend = choose_backend(backend, int(n_jobs), address)

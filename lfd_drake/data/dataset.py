@@ -1326,7 +1326,7 @@ def plot_lid_angles(
     if success_angle is not None:
         ax.axhline(success_angle, color="k", lw=0.8, ls=":", label="success threshold")
     ax.set_xlabel("time since the first frame [s]")
-    from lfd_drake.scripted import DRAWER_GEOMETRY
+    from lfd_drake.sim.scripted import DRAWER_GEOMETRY
 
     drawer = object in DRAWER_GEOMETRY
     ax.set_ylabel(
@@ -1359,7 +1359,7 @@ def plot_lid_angles(
 
 def plot_main(args: argparse.Namespace) -> int:
     """``lfd-drake dataset plot DIR --object O --skill S --mode M --out PNG``."""
-    from lfd_drake.teachers import SuccessThreshold
+    from lfd_drake.demos.teachers import SuccessThreshold
 
     threshold = SuccessThreshold(args.skill, args.object)
     result = plot_lid_angles(
@@ -1376,7 +1376,7 @@ def plot_main(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from lfd_drake.dataset_spec import build_main
+    from lfd_drake.data.spec import build_main
 
     return build_main(args)
 

@@ -1,6 +1,6 @@
 """The station: the Panda, the table, articulated objects and an RGBD camera.
 
-:func:`MakeStation` builds one Drake ``Diagram`` from a :class:`~lfd_drake.scenario.
+:func:`MakeStation` builds one Drake ``Diagram`` from a :class:`~lfd_drake.sim.scenario.
 Scenario`, in the way ``manipulation.station.MakeHardwareStation`` does, and exports
 its ports as ``{instance}.{signal}``:
 
@@ -80,14 +80,14 @@ from pydrake.systems.sensors import (
 from pydrake.visualization import ApplyVisualizationConfig
 
 from lfd_drake import MODELS_DIR
-from lfd_drake.panda import (
+from lfd_drake.sim.panda import (
     ARM_JOINTS,
     FINGER_JOINTS,
     PANDA_PACKAGE,
     VISUAL_MAX_FACES,
     ensure_panda_model,
 )
-from lfd_drake.scenario import ObjectConfig, Scenario, ScenarioError
+from lfd_drake.sim.scenario import ObjectConfig, Scenario, ScenarioError
 
 #: Name of the end-effector frame E added to the Panda's hand.
 EE_FRAME = "panda_tcp"
@@ -484,7 +484,7 @@ def MakeStation(
     """Builds the station diagram for ``scenario`` (see the module docstring).
 
     Args:
-        scenario: a loaded :class:`~lfd_drake.scenario.Scenario`.
+        scenario: a loaded :class:`~lfd_drake.sim.scenario.Scenario`.
         meshcat: if given, the plant is visualised there (scenario.visualization).
         include_cameras: set False to leave out every camera (physics-only runs).
         camera_holds: sample the cameras at their fps with zero-order holds
