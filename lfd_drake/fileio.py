@@ -6,6 +6,14 @@ directory, flushed and fsync'ed, given the permissions a plain ``open`` would gi
 (``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and
 renamed over the target. A crash leaves either the old file or the new one, never a
 truncated one. An existing file is replaced only when ``overwrite`` is true.
+
+One writer per kind of content, all on :func:`atomic_open`:
+:func:`atomic_write_bytes`, :func:`atomic_write_text`, :func:`atomic_pickle`
+(pickle, highest protocol), :func:`atomic_savez` (``numpy.savez`` archive,
+compressed or not), :func:`atomic_torch_save` (``torch.save``) and
+:func:`save_figure` (a matplotlib figure as PNG).
+:func:`save_tagged_pickle` / :func:`load_tagged_pickle` are the format of the
+fitted models saved by pickle: ``{"kind": <class name>, "model": <object>}``.
 """
 
 from __future__ import annotations
@@ -14,11 +22,14 @@ import contextlib
 import fcntl
 import io
 import os
+import pickle
 import tempfile
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
 
 
 def _umask() -> int:
@@ -68,6 +79,67 @@ def atomic_write_text(
 ) -> None:
     """Writes UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_open`)."""
     atomic_write_bytes(path, text.encode("utf-8"), overwrite=overwrite)
+
+
+def atomic_pickle(
+    path: str | os.PathLike[str], obj: Any, *, overwrite: bool = True
+) -> None:
+    """Pickles ``obj`` (highest protocol) to ``path`` atomically."""
+    with atomic_open(path, overwrite=overwrite) as f:
+        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def save_tagged_pickle(
+    path: str | os.PathLike[str], kind: str, obj: Any, *, overwrite: bool = True
+) -> None:
+    """Pickles ``{"kind": kind, "model": obj}`` to ``path`` atomically (read it
+    back with :func:`load_tagged_pickle`)."""
+    atomic_pickle(path, {"kind": kind, "model": obj}, overwrite=overwrite)
+
+
+def load_tagged_pickle(path: str | os.PathLike[str], kind: str) -> Any:
+    """The object a :func:`save_tagged_pickle` file of ``kind`` holds (pickle:
+    only load trusted files).
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: naming ``path``: not a pickle, or one of another kind.
+    """
+    path = Path(path)
+    with open(path, "rb") as f:
+        try:
+            obj = pickle.load(f)
+        except Exception as exc:  # noqa: BLE001 - unreadable / foreign file
+            raise ValueError(f"{path}: not a readable {kind} file") from exc
+    if not isinstance(obj, dict) or obj.get("kind") != kind:
+        found = obj.get("kind") if isinstance(obj, dict) else type(obj).__name__
+        raise ValueError(f"{path}: holds {found!r}, expected {kind!r}")
+    return obj["model"]
+
+
+def atomic_savez(
+    path: str | os.PathLike[str],
+    arrays: Mapping[str, np.ndarray],
+    *,
+    compressed: bool = False,
+    overwrite: bool = True,
+) -> None:
+    """Writes ``arrays`` as a ``numpy.savez`` archive (``numpy.savez_compressed``
+    with ``compressed``) to ``path`` atomically (the name is used as given: no
+    ``.npz`` is appended)."""
+    save = np.savez_compressed if compressed else np.savez
+    with atomic_open(path, overwrite=overwrite) as f:
+        save(f, **arrays)
+
+
+def atomic_torch_save(
+    path: str | os.PathLike[str], obj: Any, *, overwrite: bool = True
+) -> None:
+    """``torch.save`` of ``obj`` to ``path`` atomically."""
+    import torch  # heavy and only needed here: not imported with this module
+
+    with atomic_open(path, overwrite=overwrite) as f:
+        torch.save(obj, f)
 
 
 class LockedError(RuntimeError):

@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import sys
 
-from lfd_drake.experiments.reinforcement import skill_scenario_main
+from lfd_drake.cli import main as lfd_drake_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    return skill_scenario_main(argv, "close", __doc__)
+    """``lfd-drake scenario close-box`` with these arguments."""
+    args = sys.argv[1:] if argv is None else argv
+    return lfd_drake_main(["scenario", "close-box", *args])
 
 
 if __name__ == "__main__":

@@ -8,87 +8,22 @@ value. Prints the ROC AUC of each return (1: every success scored above every
 failure) per seed, and writes them as JSON with ``--json``::
 
     python scenarios/reward_ranking.py data/standard box1_open_keyframe --seeds 2
+
+The same as ``lfd-drake experiment reward-ranking`` (the code is
+:mod:`lfd_drake.experiments.reward_ranking`).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 
-import numpy as np
-
-
-def reward_ranking(
-    data: str, task_name: str, method: str, n_train: int, seeds: list[int]
-) -> list[dict]:
-    from sklearn.metrics import roc_auc_score
-
-    from lfd_drake.experiments.monitoring import load_tasks
-    from lfd_drake.learning.reward import forward_beliefs, step_rewards
-    from lfd_drake.rl.search import TrainGoalModel
-
-    (task,) = load_tasks(data, sets=[task_name])
-    if len(task.positives) <= n_train or not task.near_misses:
-        raise ValueError(
-            f"{data}/{task_name}: needs more than {n_train} positives and some "
-            f"near-misses; has {len(task.positives)} and {len(task.near_misses)}"
-        )
-    rows = []
-    for seed in seeds:
-        order = np.random.default_rng(seed).permutation(len(task.positives))
-        train = [task.positives[i] for i in order[:n_train]]
-        held_out = [task.positives[i] for i in order[n_train:]]
-        rep, hmm, values, _ = TrainGoalModel(method, task.mode, train, seed=seed)
-        scores: dict[str, list[float]] = {}
-        labels: list[int] = []
-        for label, demos in ((1, held_out), (0, task.near_misses)):
-            for x, _a in demos:
-                z = rep.transform(x)
-                r_f = step_rewards(forward_beliefs(hmm.hmm_, z), values.values_)
-                r_s = step_rewards(hmm.hmm_.predict_proba(z), values.values_)
-                for name, v in (
-                    ("filtered_sum", r_f.sum()),
-                    ("filtered_mean", r_f.mean()),
-                    ("filtered_last", r_f[-1]),
-                    ("smoothed_sum", r_s.sum()),
-                ):
-                    scores.setdefault(name, []).append(float(v))
-                labels.append(label)
-        rows.append(
-            {
-                "task": task_name,
-                "method": method,
-                "seed": seed,
-                "n_held_out_positives": len(held_out),
-                "n_near_misses": len(task.near_misses),
-                "auc": {k: float(roc_auc_score(labels, v)) for k, v in scores.items()},
-            }
-        )
-    return rows
+from lfd_drake.cli import main as lfd_drake_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data", help="dataset directory")
-    parser.add_argument("task", help="e.g. box1_open_keyframe")
-    parser.add_argument("--method", default="ours", choices=["ours", "pca", "umap"])
-    parser.add_argument("--train", type=int, default=8, help="training positives")
-    parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
-    rows = reward_ranking(
-        args.data, args.task, args.method, args.train, list(range(args.seeds))
-    )
-    if args.json:
-        print(json.dumps(rows, indent=2))
-    else:
-        names = list(rows[0]["auc"])
-        print("seed  " + "  ".join(f"{n:>13}" for n in names))
-        for r in rows:
-            aucs = "  ".join(f"{r['auc'][n]:13.3f}" for n in names)
-            print(f"{r['seed']:>4}  {aucs}")
-    return 0
+    """``lfd-drake experiment reward-ranking`` with these arguments."""
+    args = sys.argv[1:] if argv is None else argv
+    return lfd_drake_main(["experiment", "reward-ranking", *args])
 
 
 if __name__ == "__main__":

@@ -9,14 +9,14 @@ import pytest
 # Keep each test on one thread: the CI machine has 2 cores.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from lfd_drake import DIAGRAMS_DIR  # noqa: E402
+from lfd_drake.resources import scenario_file  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def box1_scenario():
     from lfd_drake.sim.scenario import LoadScenario
 
-    return LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    return LoadScenario(filename=scenario_file("box1"))
 
 
 @pytest.fixture(scope="session")

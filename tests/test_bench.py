@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.resources import scenario_file
 
 pytestmark = pytest.mark.slow
 
@@ -65,7 +65,7 @@ def test_bench_rollouts_json(tiny_data):
         demos=2,
         duration=0.8,
         settle=0.2,
-        scenario=DIAGRAMS_DIR / "box1_fast.scenario.yaml",
+        scenario=scenario_file("box1_fast"),
     )
     json.dumps(res)  # JSON-able
     assert res["camera"] == "320x240" and "box1_fast" in res["scenario"]
@@ -141,9 +141,7 @@ def test_bench_cli_rejects_bad_worker_counts():
 def test_bench_perception_scores_a_drawer_and_names_unknown_objects():
     from lfd_drake.tools.bench import bench_perception
 
-    res = bench_perception(
-        [str(DIAGRAMS_DIR / "drawer.scenario.yaml")], views=2, probe_views=2
-    )
+    res = bench_perception([str(scenario_file("drawer"))], views=2, probe_views=2)
     drawer = res["per_object"]["drawer"]
     assert res["views"] == 2 and drawer["segmentation_iou_mean"] > 0.9
     assert drawer["pose_error_cm_max"] < 3.0 and drawer["ms_per_frame"] > 0

@@ -10,7 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd_drake import DIAGRAMS_DIR, REPO_DIR
+from lfd_drake.resources import scenario_file
+
+#: The repository root (the tests and scenarios/ live in the checkout).
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -19,7 +22,7 @@ def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         capture_output=True,
         text=True,
         timeout=timeout,
-        cwd=REPO_DIR,
+        cwd=REPO,
     )
 
 
@@ -76,12 +79,12 @@ def test_open_box_scenario_runs_end_to_end(tmp_path, skill):
     r = subprocess.run(
         [
             sys.executable,
-            str(REPO_DIR / "scenarios" / f"{skill}_box.py"),
+            str(REPO / "scenarios" / f"{skill}_box.py"),
             "--scripted",
             "--out",
             str(tmp_path),
             "--scenario",
-            str(DIAGRAMS_DIR / "box1.scenario.yaml"),
+            str(scenario_file("box1")),
         ],
         capture_output=True,
         text=True,
@@ -91,3 +94,73 @@ def test_open_box_scenario_runs_end_to_end(tmp_path, skill):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] is True
     assert all(Path(p).exists() for p in summary["replays"])
+
+
+def test_help_builds_the_parser_without_torch_or_drake():
+    # One parser root with every command; the handlers are imported only when
+    # their command runs, so --help imports no torch, hmmlearn or Drake.
+    code = (
+        "import sys; from lfd_drake.cli import build_parser; p = build_parser(); "
+        "[p.parse_args(a) for a in (['experiment', 'fig6-3', 'pcae=x', '--out', 'y'],"
+        " ['scenario', 'open-box'], ['dataset', 'summary', 'd'])]; "
+        "print(sorted(m for m in ('torch', 'pydrake', 'hmmlearn', 'sklearn') "
+        "if m in sys.modules))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+    r = _cli("--help")
+    assert r.returncode == 0
+    for command in ("render", "replay", "bench", "record", "dataset", "experiment"):
+        assert command in r.stdout
+    r = _cli("experiment", "--help")
+    for command in ("monitoring", "transfer", "rl", "fig6-3", "reward-ranking"):
+        assert command in r.stdout
+
+
+def test_experiment_options_come_from_the_settings_dataclasses():
+    from lfd_drake.cli import build_parser
+    from lfd_drake.cli.options import from_args
+    from lfd_drake.experiments.settings import (
+        MonitoringRun,
+        MonitoringSettings,
+        RlSettings,
+        ScenarioRun,
+        TransferRun,
+        TransferSettings,
+    )
+
+    parser = build_parser()
+    # Options not given are the dataclass defaults (declared only there).
+    args = parser.parse_args(["experiment", "monitoring", "--data", "D", "--out", "O"])
+    assert from_args(MonitoringSettings, args) == MonitoringSettings()
+    assert from_args(MonitoringRun, args) == MonitoringRun(data="D", out="O")
+    args = parser.parse_args(
+        ["experiment", "transfer", "--data", "D", "--out", "O", "--freeze-epochs",
+         "7", "--object-hmm", "combined", "--mode", "keyframe", "--jobs", "2",
+         "--val-hmm-restarts", "2", "--only-agreeing", "--no-plots"]
+    )  # fmt: skip
+    assert from_args(TransferSettings, args) == TransferSettings(
+        freeze_epochs=7, object_hmm="combined", val_hmm_restarts=2, only_agreeing=True
+    )
+    assert from_args(TransferRun, args) == TransferRun(
+        data="D", out="O", modes="keyframe", workers=2, plots=False
+    )
+    with pytest.raises(SystemExit):  # choices come from the dataclass metadata
+        parser.parse_args(
+            ["experiment", "transfer", "--data", "D", "--out", "O", "--domain-hmm", "x"]
+        )
+    # The scenario scripts' flags: RlSettings.quick's defaults unless given.
+    args = parser.parse_args(
+        ["scenario", "close-box", "--quick", "--mode", "keyframe", "--episodes", "2",
+         "--no-html", "--rollout-workers", "3", "--scenario", "s.yaml"]
+    )  # fmt: skip
+    settings = from_args(RlSettings.quick, args, skill="close")
+    assert settings == RlSettings.quick(
+        skill="close", mode="keyframe", n_episodes=2, html=False, scenario_file="s.yaml"
+    )
+    assert from_args(ScenarioRun, args) == ScenarioRun(
+        out="out/close_box", rollout_workers=3
+    )

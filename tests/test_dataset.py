@@ -11,21 +11,19 @@ import h5py
 import numpy as np
 import pytest
 
-from lfd_drake.data import dataset as ds
-from lfd_drake.data.dataset import (
+from lfd_drake.cli import main
+from lfd_drake.data import store
+from lfd_drake.data.format import (
+    ARRAY_FIELDS,
     SCHEMA_VERSION,
     DatasetFileError,
     DatasetWarning,
     Demonstration,
-    DemoSet,
-    add_dataset_parser,
-    format_summary_table,
-    load_arrays,
-    load_dataset,
     set_filename,
-    summarize,
-    summary_main,
 )
+from lfd_drake.data.load import load_arrays, load_dataset
+from lfd_drake.data.store import DemoSet
+from lfd_drake.data.summary import format_summary_table, summarize
 
 
 def _quat_to_rot(q: np.ndarray) -> np.ndarray:
@@ -107,7 +105,7 @@ def make_demo(
 
 def assert_same(a: Demonstration, b: Demonstration) -> None:
     assert a.metadata() == b.metadata()
-    for name in ds._ARRAY_FIELDS:
+    for name in ARRAY_FIELDS:
         x, y = getattr(a, name), getattr(b, name)
         if x is None or y is None:
             assert x is None and y is None, name
@@ -125,44 +123,85 @@ def write_set(directory, demos) -> DemoSet:
 # ------------------------------------------------------------------ Demonstration
 
 
-def test_validation_rejects_bad_demos():
+def _with_rotation_scaled(X: np.ndarray) -> np.ndarray:
+    X = X.copy()
+    X[1, :3, :3] *= 2
+    return X
+
+
+def _with_quaternion_scaled(action: np.ndarray, factor: float) -> np.ndarray:
+    action = action.copy()
+    action[2, 3:] *= factor
+    return action
+
+
+def _demo_kwargs(good: Demonstration, **changes) -> dict:
+    kw = {f: getattr(good, f) for f in good.metadata()}
+    kw.update({f: getattr(good, f) for f in ARRAY_FIELDS})
+    kw.update(changes)
+    return kw
+
+
+#: (what is changed, the message the error must carry: it names the field).
+BAD_DEMOS = {
+    "label": (lambda g: {"label": "failure"}, r": label must be one of"),
+    "skill": (lambda g: {"skill": "lift"}, r": skill must be one of"),
+    "mode": (lambda g: {"mode": "teleop"}, r": mode must be one of"),
+    "object": (lambda g: {"object": "box 1/../x"}, r": object must be a non-empty"),
+    # A near-miss needs a kind; a positive must not have one.
+    "near_miss_without_kind": (
+        lambda g: {"label": "near_miss", "near_miss_kind": ""},
+        r": a near_miss needs a non-empty near_miss_kind",
+    ),
+    "positive_with_kind": (
+        lambda g: {"near_miss_kind": "too_short"},
+        r": a positive has near_miss_kind 'too_short'",
+    ),
+    "q": (lambda g: {"q": g.q[:, :7]}, r": q must have shape \(6, 9\)"),
+    "features": (
+        lambda g: {"features": g.features[:-1]},
+        r": features must have shape \(6, \?\)",
+    ),
+    "X_WE": (lambda g: {"X_WE": g.X_WE[:, :3]}, r": X_WE must have shape"),
+    "action": (
+        lambda g: {"action": _with_quaternion_scaled(g.action, 1 + 1e-5)},
+        r": action quaternions \(wxyz\) must be unit",
+    ),
+    "time": (
+        lambda g: {"time": g.time[::-1]},
+        r": time must be finite and non-decreasing",
+    ),
+    "demo_index": (lambda g: {"demo_index": -1}, r": demo_index must be >= 0"),
+    "success": (lambda g: {"success": "yes"}, r": success must be a bool"),
+    "params": (
+        lambda g: {"params": {"f": object()}},
+        r": params is not JSON serializable",
+    ),
+    "X_WO": (
+        lambda g: {"X_WO": _with_rotation_scaled(g.X_WO)},
+        r": X_WO: rotation part is not a rotation",
+    ),
+}
+
+
+def test_good_demo_is_accepted():
     good = make_demo(0)
     assert good.n_frames == 6 and good.n_valid == 6
     assert good.params["waypoints"] == [0, 1, 2]  # normalized through JSON
-
-    def bad(**changes):
-        kw = {f: getattr(good, f) for f in good.metadata()}
-        kw.update({f: getattr(good, f) for f in ds._ARRAY_FIELDS})
-        kw.update(changes)
-        with pytest.raises(ValueError):
-            Demonstration(**kw)
-
-    bad(label="failure")
-    bad(skill="lift")
-    bad(mode="teleop")
-    bad(object="box 1/../x")
-    bad(label="near_miss", near_miss_kind="")  # a near-miss needs a kind
-    bad(near_miss_kind="too_short")  # a positive must not have one
-    bad(q=good.q[:, :7])
-    bad(features=good.features[:-1])
-    bad(X_WE=good.X_WE[:, :3])
-    act = good.action.copy()
-    act[2, 3:] *= 1 + 1e-5
-    bad(action=act)
-    bad(time=good.time[::-1])
-    bad(demo_index=-1)
-    bad(success="yes")
-    bad(params={"f": object()})
-    X = good.X_WO.copy()
-    X[1, :3, :3] *= 2
-    bad(X_WO=X)
     # Slightly off but within 1e-6 is fine.
-    act = good.action.copy()
-    act[2, 3:] *= 1 + 1e-7
-    kw = {f: getattr(good, f) for f in good.metadata()}
-    kw.update({f: getattr(good, f) for f in ds._ARRAY_FIELDS})
-    kw["action"] = act
-    Demonstration(**kw)
+    Demonstration(
+        **_demo_kwargs(good, action=_with_quaternion_scaled(good.action, 1 + 1e-7))
+    )
+
+
+@pytest.mark.parametrize("case", list(BAD_DEMOS))
+def test_validation_rejects_bad_demo_naming_the_field(case):
+    good = make_demo(0)
+    changes, message = BAD_DEMOS[case]
+    kw = _demo_kwargs(good, **changes(good))
+    with pytest.raises(ValueError, match=message) as err:
+        Demonstration(**kw)
+    assert str(err.value).startswith("invalid demonstration ")
 
 
 def test_valid_frames_drop_no_observation():
@@ -267,7 +306,7 @@ def test_failed_write_leaves_old_file_intact(tmp_path, monkeypatch):
     assert_untouched()
 
     # 2. Failing midway through writing the new file (after the first new demo).
-    real_write = ds._write_demo
+    real_write = store.write_demo
     calls = []
 
     def failing_write(f, demo):
@@ -276,11 +315,11 @@ def test_failed_write_leaves_old_file_intact(tmp_path, monkeypatch):
             raise OSError("disk full (simulated)")
         real_write(f, demo)
 
-    monkeypatch.setattr(ds, "_write_demo", failing_write)
+    monkeypatch.setattr(store, "write_demo", failing_write)
     with pytest.raises(OSError, match="disk full"):
         s.extend([make_demo(3), make_demo(4)])
     assert calls == [3, 4]
-    monkeypatch.setattr(ds, "_write_demo", real_write)
+    monkeypatch.setattr(store, "write_demo", real_write)
     assert_untouched()
 
     # 3. Failing at the final rename.
@@ -552,28 +591,19 @@ def test_summary_counts_and_label_agreement(dataset_dir):
 
 
 def test_summary_cli(dataset_dir, capsys):
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="lfd-drake")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_dataset_parser(sub)
-
-    args = parser.parse_args(["dataset", "summary", str(dataset_dir), "--json"])
-    assert args.func(args) == 0
+    assert main(["dataset", "summary", str(dataset_dir), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["errors"] == []
     assert [s["counts"] for s in doc["sets"]] == ["3+2", "2+1", "1+1"]
     assert doc["sets"][0]["label_agreement"] == pytest.approx(0.8)
 
     bad_names = _damage(dataset_dir)
-    args = parser.parse_args(["dataset", "summary", str(dataset_dir), "--json"])
-    assert args.func(args) == 1
+    assert main(["dataset", "summary", str(dataset_dir), "--json"]) == 1
     doc = json.loads(capsys.readouterr().out)
     assert len(doc["sets"]) == 3
     assert sorted(os.path.basename(e["file"]) for e in doc["errors"]) == bad_names
 
-    args = parser.parse_args(["dataset", "summary", str(dataset_dir)])
-    assert summary_main(args) == 1
+    assert main(["dataset", "summary", str(dataset_dir)]) == 1
     out, err = capsys.readouterr()
     assert "box2" in out and "1+1" in out
     assert all(name in err for name in bad_names)
@@ -587,10 +617,10 @@ def test_summary_of_empty_dir(tmp_path):
 def test_a_definition_that_only_adds_sets_extends_the_stored_one():
     import dataclasses as dc
 
-    from lfd_drake import REPO_DIR
     from lfd_drake.data.spec import ExtendsDefinition, LoadDatasetSpec
+    from lfd_drake.resources import dataset_spec_file
 
-    spec = LoadDatasetSpec(REPO_DIR / "datasets" / "standard.yaml")
+    spec = LoadDatasetSpec(dataset_spec_file("standard"))
     objects = {s.object for s in spec.sets}
     assert {"box1", "box2", "oct1", "sqr1", "drawer"} <= objects
     old = dc.replace(spec, sets=[s for s in spec.sets if s.object in ("box1", "box2")])
@@ -604,7 +634,7 @@ def test_one_recording_per_directory_and_readers_warn_while_it_writes(tmp_path, 
     import warnings
 
     from lfd_drake.cli import main
-    from lfd_drake.data.dataset import RECORDING_LOCK, load_dataset
+    from lfd_drake.data.format import RECORDING_LOCK
     from lfd_drake.demos.recorder import RecordSet
     from lfd_drake.fileio import exclusive_lock, lock_held
 
@@ -627,3 +657,31 @@ def test_one_recording_per_directory_and_readers_warn_while_it_writes(tmp_path, 
         summary = RecordSet(tmp_path, [], progress=False)
     assert summary == {"recorded": 0, "skipped": 0, "failed": []}
     assert not lock_held(lock)  # released when the recording ends
+
+
+def test_figure_6_3_comparison_reads_the_runs_table_6_1_cells(tmp_path, capsys):
+    cell = {"mean": 0.915, "std": 0.025, "n_tasks": 4, "n_seeds": 5}
+    runs = []
+    for i, kind in enumerate(("pcae", "vfh")):
+        run = tmp_path / f"m_{kind}"
+        run.mkdir()
+        ours = {"normal": cell, "optimal": dict(cell, mean=0.5 + 0.1 * i)}
+        table = {"ours": {"keyframe": ours}, "pca": {"continuous": ours}}
+        summary = {"table_6_1": table} | ({"features": kind} if i else {})
+        (run / "summary.json").write_text(json.dumps(summary))
+        runs.append(f"{kind}={run}")
+    fig = tmp_path / "fig"
+    assert main(["experiment", "fig6-3", *runs, "--out", str(fig)]) == 0
+    out = capsys.readouterr().out
+    # Only the keyframe cells; "pca" has none in this mode.
+    assert "features" in out and " 91.5 ±  2.5 /  50.0 ±  2.5 (n=5)" in out
+    assert " 91.5 ±  2.5 /  60.0 ±  2.5 (n=5)" in out
+    doc = json.loads((fig / "features_comparison.json").read_text())
+    assert doc["table"]["vfh"] == {
+        "ours": {"normal": cell, "optimal": {**cell, "mean": 0.6}}
+    }
+    assert (fig / "fig6_3_features.png").stat().st_size > 10_000
+    # A run computed with other features than its name says is refused.
+    other = ["experiment", "fig6-3", f"gasd={tmp_path / 'm_vfh'}", "--out", str(fig)]
+    assert main(other) == 2
+    assert "computed with features 'vfh', not 'gasd'" in capsys.readouterr().err

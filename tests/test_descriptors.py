@@ -89,14 +89,14 @@ def scene():
     system, rendering on demand (lid at 0.9 rad)."""
     from pydrake.systems.framework import DiagramBuilder
 
-    from lfd_drake import DIAGRAMS_DIR
     from lfd_drake.perception.feature_systems import AddFeatureSystem
     from lfd_drake.perception.systems import AddPerceptionChain
+    from lfd_drake.resources import scenario_file
     from lfd_drake.sim.scenario import LoadScenario
     from lfd_drake.sim.station import MakeStation, RandomizeObjects
 
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="cameras: {camera: {rgb: true}}",
     )
     builder = DiagramBuilder()
@@ -169,11 +169,11 @@ def test_rgb_extractor_loads_offline_and_is_deterministic(scene, monkeypatch, tm
 def _rendered_demo():
     """A 3-frame demo of box1 at rest with the lid at 0, 0.7 and 1.4 rad (the Panda
     at home): what the re-rendering needs is the stored configuration."""
-    from lfd_drake import DIAGRAMS_DIR
-    from lfd_drake.data.dataset import Demonstration
+    from lfd_drake.data.format import Demonstration
+    from lfd_drake.resources import scenario_file
     from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("box1"))
     X_WO = np.eye(4)
     X_WO[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
     X_WO[:3, 3] = [0.5, 0.0, 0.0]
@@ -206,14 +206,14 @@ def _rendered_demo():
 
 
 def test_dataset_features_rerender_resume_and_load(tmp_path):
-    from lfd_drake.data.dataset import DemoSet
     from lfd_drake.data.features import (
-        compute_dataset_features,
         features_path,
         load_feature_kind,
         read_sidecar,
     )
-    from lfd_drake.experiments.monitoring import load_tasks
+    from lfd_drake.data.store import DemoSet
+    from lfd_drake.experiments.tasks import load_tasks
+    from lfd_drake.tools.features import compute_dataset_features
 
     demo = _rendered_demo()
     DemoSet.in_dir(tmp_path, "box1", "open", "keyframe").append(demo)

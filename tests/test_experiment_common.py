@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from lfd_drake.execution import Job
 from lfd_drake.experiments.common import (
     append_line,
     derived_seed,
@@ -20,6 +21,12 @@ from lfd_drake.experiments.common import (
     rewrite_lines,
     seed_stream,
     text_grid,
+)
+from lfd_drake.experiments.runner import (
+    ERRORS_FILE,
+    RESULTS_FILE,
+    Resumable,
+    run_resumable,
 )
 
 
@@ -139,3 +146,63 @@ def test_exclusive_lock_runs_unlocked_with_a_warning_where_flock_is_unsupported(
         ran.append(True)
         assert not fileio.lock_held(lock)
     assert ran == [True]
+
+
+def _square(x: int) -> dict:
+    if x == 3:
+        raise ValueError("three")
+    return {"task": "t", "method": "m", "seed": x, "value": x * x, "v": 1}
+
+
+def _square_jobs(todo):
+    return [Job(f"t/m/{k[2]}", _square, {"x": k[2]}, seed=k[2]) for k in todo]
+
+
+def _unpack(res):
+    if res.ok:
+        return [res.value]
+    return [{"task": "t", "method": "m", "seed": res.seed, "error": res.error}]
+
+
+def test_resumable_runner_reuses_forces_and_retries(tmp_path):
+    def spec(seeds, version=1):
+        def reusable(r):
+            if r["v"] != version:
+                raise ValueError("other settings")
+            return True
+
+        return Resumable(
+            out_dir=tmp_path,
+            experiment="test",
+            wanted=[("t", "m", s) for s in seeds],
+            record_key=lambda r: (r["task"], r["method"], int(r["seed"])),
+            plan=_square_jobs,
+            unpack=_unpack,
+            describe=lambda r: f"seed {r['seed']}",
+            reusable=reusable,
+        )
+
+    with pytest.warns(RuntimeWarning, match="test job seed 3 failed: ValueError"):
+        first = run_resumable(spec([1, 2, 3]))
+    assert (first.computed, first.skipped, len(first.failed)) == (2, 0, 1)
+    assert {k[2]: r["value"] for k, r in first.records.items()} == {1: 1, 2: 4}
+    assert len((tmp_path / ERRORS_FILE).read_text().splitlines()) == 1
+    # A re-run computes only what is missing (and retries the failure); a torn
+    # last line is dropped with a warning and the file repaired.
+    with (tmp_path / RESULTS_FILE).open("a") as f:
+        f.write('{"task": "t", "met')
+    with pytest.warns(RuntimeWarning, match="torn or unreadable"):
+        again = run_resumable(spec([1, 2, 4]))
+    assert (again.computed, again.skipped) == (1, 2)
+    assert list(again.records) == [("t", "m", 1), ("t", "m", 2), ("t", "m", 4)]
+    lines = (tmp_path / RESULTS_FILE).read_text().splitlines()
+    assert len(lines) == 3 and all(json.loads(x) for x in lines)
+    # A stored record of other settings is refused, unless forced.
+    with pytest.raises(ValueError, match="other settings"):
+        run_resumable(spec([1], version=2))
+    # summary_only runs nothing and rewrites nothing.
+    only = run_resumable(spec([1, 2, 5]), summary_only=True)
+    assert (only.computed, only.skipped, len(only.records)) == (0, 2, 2)
+    forced = run_resumable(spec([2]), force=True)
+    assert (forced.computed, forced.skipped) == (1, 0)
+    assert len((tmp_path / RESULTS_FILE).read_text().splitlines()) == 3

@@ -8,27 +8,23 @@ data a goal model must tell positives from near-misses well above chance.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses as dc
 import json
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from lfd_drake.data.dataset import Demonstration, DemoSet
-from lfd_drake.experiments import add_experiment_parser
-from lfd_drake.experiments.monitoring import (
-    RESULTS_FILE,
-    expand_methods,
-    format_tables,
-    method_applies,
-    read_results,
-    run_monitoring,
-    split_counts,
-    split_indices,
-)
+from lfd_drake.cli import main
+from lfd_drake.data.format import Demonstration
+from lfd_drake.data.store import DemoSet
+from lfd_drake.experiments.monitoring import read_results, run_monitoring
+from lfd_drake.experiments.monitoring_report import format_tables
+from lfd_drake.experiments.runner import RESULTS_FILE
+from lfd_drake.experiments.settings import MonitoringRun, MonitoringSettings
+from lfd_drake.learning.pipeline import expand_methods, method_applies
+from lfd_drake.learning.pipeline_settings import split_counts, split_indices
 
 EPOCHS = 60
 EVAL_EVERY = 20
@@ -42,10 +38,19 @@ TASKS = (
 )
 
 
+def _monitoring(data_dir: Path, **kw) -> dict:
+    """:func:`run_monitoring` with the fields of its settings and run as keywords."""
+    names = {f.name for f in dc.fields(MonitoringSettings)}
+    settings = MonitoringSettings(**{k: v for k, v in kw.items() if k in names})
+    rest = {k: v for k, v in kw.items() if k not in names}
+    run = MonitoringRun(data=data_dir, **rest)
+    return run_monitoring(settings, run)
+
+
 # --------------------------------------------------------------------------- data
 
 
-def _progress_demo(
+def progress_demo(
     rng: np.random.Generator,
     W: np.ndarray,
     s: np.ndarray,
@@ -102,7 +107,7 @@ def make_dataset(directory: Path) -> Path:
             T = int(rng.integers(t_lo, t_hi + 1))
             s = np.clip(np.linspace(0, 1, T) + 0.02 * rng.normal(size=T), 0, 1)
             demos.append(
-                _progress_demo(
+                progress_demo(
                     rng, W, s, object=obj, skill=skill, mode=mode, index=i,
                     label="positive",
                 )
@@ -118,7 +123,7 @@ def make_dataset(directory: Path) -> Path:
                     "goes_back",
                 )
             demos.append(
-                _progress_demo(
+                progress_demo(
                     rng, W, s, object=obj, skill=skill, mode=mode, index=N_POS + j,
                     label="near_miss", kind=kind,
                 )
@@ -136,18 +141,17 @@ def data_dir(tmp_path_factory) -> Path:
 def base_run(data_dir, tmp_path_factory):
     """ours + pca, 2 seeds, both tasks, jobs=1."""
     out = tmp_path_factory.mktemp("mon") / "out"
-    t0 = time.perf_counter()
-    summary = run_monitoring(
+    summary = _monitoring(
         data_dir,
         methods="ours,pca",
         seeds=2,
         out=out,
-        jobs=1,
+        workers=1,
         epochs=EPOCHS,
         eval_every=EVAL_EVERY,
         **HMM,
     )
-    return out, summary, time.perf_counter() - t0
+    return out, summary
 
 
 def _lines(path: Path) -> list[dict]:
@@ -202,7 +206,7 @@ def test_methods_and_ablation_variants():
 
 
 def test_results_one_line_per_job_and_sane(base_run):
-    out, summary, _ = base_run
+    out, summary = base_run
     recs = _lines(out / RESULTS_FILE)
     assert len(recs) == 2 * 2 * 2
     assert len({_key(r) for r in recs}) == len(recs)
@@ -240,7 +244,7 @@ def test_results_one_line_per_job_and_sane(base_run):
 
 
 def test_summary_has_table_6_1_layout(base_run):
-    out, summary, _ = base_run
+    out, summary = base_run
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["table_6_1"] == summary["table_6_1"]
     assert summary["methods"] == ["ours", "pca"]
@@ -255,11 +259,25 @@ def test_summary_has_table_6_1_layout(base_run):
     for task in ("box1_open_keyframe", "drawer_open_continuous"):
         e = summary["per_task"][task]["pca"]
         assert set(e["normal"]) == {"mean", "std", "n"} and e["normal"]["n"] == 2
-    # Table 6.1 cell = mean over the mode's tasks of the per-task means.
-    kf = summary["per_task"]["box1_open_keyframe"]["ours"]["normal"]["mean"]
-    assert summary["table_6_1"]["ours"]["keyframe"]["normal"]["mean"] == pytest.approx(
-        kf
-    )
+    # A per-task cell is the mean / population std of the results over the seeds,
+    # a Table 6.1 cell the mean over the mode's tasks (one task per mode here).
+    recs = _lines(out / RESULTS_FILE)
+    for task, mode in (
+        ("box1_open_keyframe", "keyframe"),
+        ("drawer_open_continuous", "continuous"),
+    ):
+        for m in ("ours", "pca"):
+            for thr, field in (("normal", "accuracy"), ("optimal", "optimal_accuracy")):
+                accs = [
+                    r[field] for r in recs if r["task"] == task and r["method"] == m
+                ]
+                cell = summary["per_task"][task][m][thr]
+                assert len(accs) == cell["n"] == 2
+                assert cell["mean"] == pytest.approx(np.mean(accs), abs=1e-12)
+                assert cell["std"] == pytest.approx(np.std(accs), abs=1e-12)
+                assert summary["table_6_1"][m][mode][thr]["mean"] == pytest.approx(
+                    np.mean(accs), abs=1e-12
+                )
     table = (out / "table.txt").read_text()
     assert table == format_tables(summary)
     assert "Table 6.1" in table and "drawer_open_continuous" in table
@@ -269,12 +287,11 @@ def test_summary_has_table_6_1_layout(base_run):
 
 
 def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
-    out0, summary0, first_seconds = base_run
+    out0, summary0 = base_run
     out = tmp_path / "out"
     shutil.copytree(out0, out)
     before = (out / RESULTS_FILE).read_text()
-    t0 = time.perf_counter()
-    s = run_monitoring(
+    s = _monitoring(
         data_dir,
         methods="ours,pca",
         seeds=2,
@@ -286,14 +303,13 @@ def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
     )
     assert s["run"]["computed"] == 0 and s["run"]["skipped"] == 8
     assert (out / RESULTS_FILE).read_text() == before
-    assert time.perf_counter() - t0 < max(5.0, 0.5 * first_seconds)
     assert s["table_6_1"] == summary0["table_6_1"]
 
     # A crash mid-append leaves a torn last line: it is dropped, nothing recomputed.
     with open(out / RESULTS_FILE, "a") as f:
         f.write('{"task": "box1_open_keyframe", "meth')
     with pytest.warns(RuntimeWarning, match="torn"):
-        s = run_monitoring(
+        s = _monitoring(
             data_dir, methods="ours,pca", seeds=2, out=out, epochs=EPOCHS,
             eval_every=EVAL_EVERY, plots=False, **HMM,
         )  # fmt: skip
@@ -302,11 +318,11 @@ def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
 
     # Other settings for finished jobs: refused unless forced.
     with pytest.raises(ValueError, match="other settings"):
-        run_monitoring(
+        _monitoring(
             data_dir, methods="pca", seeds=2, out=out, epochs=EPOCHS,
             eval_every=5, plots=False, **HMM,
         )  # fmt: skip
-    s = run_monitoring(
+    s = _monitoring(
         data_dir, methods="pca", seeds=[1], out=out, epochs=EPOCHS,
         eval_every=EVAL_EVERY, sets=["box1_open_keyframe"], force=True, plots=False,
         **HMM,
@@ -321,13 +337,13 @@ def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
 
 
 def test_jobs_do_not_change_results(base_run, data_dir, tmp_path):
-    out0, _, _ = base_run
-    run_monitoring(
+    out0, _ = base_run
+    _monitoring(
         data_dir,
         methods="ours,pca",
         seeds=2,
         out=tmp_path / "par",
-        jobs=2,
+        workers=2,
         sets=["box1_open_keyframe"],
         epochs=EPOCHS,
         eval_every=EVAL_EVERY,
@@ -358,7 +374,7 @@ def test_jobs_do_not_change_results(base_run, data_dir, tmp_path):
 
 def test_ablation_and_latent_figures(data_dir, tmp_path):
     out = tmp_path / "abl"
-    s = run_monitoring(
+    s = _monitoring(
         data_dir,
         methods="pca",
         seeds=1,
@@ -367,7 +383,7 @@ def test_ablation_and_latent_figures(data_dir, tmp_path):
         sets="box1_open_keyframe",
         epochs=6,
         eval_every=3,
-        plot_latent_space=True,
+        plot_latent=True,
         **HMM,
     )
     assert s["run"]["failed"] == 0
@@ -379,13 +395,10 @@ def test_ablation_and_latent_figures(data_dir, tmp_path):
 
 
 def test_cli_json(base_run, data_dir, tmp_path, capsys):
-    out0, summary0, _ = base_run
+    out0, summary0 = base_run
     out = tmp_path / "cli"
     shutil.copytree(out0, out)
-    parser = argparse.ArgumentParser(prog="lfd-drake")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_experiment_parser(sub)
-    args = parser.parse_args(
+    status = main(
         [
             "experiment", "monitoring", "--data", str(data_dir), "--out", str(out),
             "--methods", "pca", "--seeds", "2", "--epochs", str(EPOCHS),
@@ -393,7 +406,7 @@ def test_cli_json(base_run, data_dir, tmp_path, capsys):
             "--no-plots",
         ]
     )  # fmt: skip
-    assert args.func(args) == 0
+    assert status == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["methods"] == ["pca"]
     assert printed["run"]["skipped"] == 4 and printed["run"]["computed"] == 0

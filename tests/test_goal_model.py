@@ -77,6 +77,29 @@ def brute_force_loglik(hmm, z: np.ndarray, skip: frozenset[int] = frozenset()) -
     return float(np.log(total))
 
 
+def forward_loglik(hmm, z: np.ndarray) -> float:
+    """log p(z) by the scaled forward recursion, by hand from the HMM's parameters
+    (diagonal Gaussian emissions written out; nothing of hmmlearn's scoring)."""
+    means = np.asarray(hmm.means_)
+    var = np.array([np.diag(c) for c in hmm.covars_])  # (n, d, d) -> (n, d)
+    diff = z[:, None, :] - means[None, :, :]  # (T, n, d)
+    log_b = -0.5 * (
+        np.sum(diff**2 / var, axis=2) + np.sum(np.log(2 * np.pi * var), axis=1)
+    )
+    alpha = np.asarray(hmm.startprob_, dtype=float)
+    A = np.asarray(hmm.transmat_, dtype=float)
+    total = 0.0
+    for t in range(len(z)):
+        if t > 0:
+            alpha = alpha @ A
+        shift = log_b[t].max()
+        alpha = alpha * np.exp(log_b[t] - shift)
+        c = alpha.sum()
+        total += np.log(c) + shift
+        alpha = alpha / c
+    return float(total)
+
+
 @pytest.fixture(scope="module")
 def progress_model() -> GoalHMM:
     return GoalHMM(candidates=(3, 4, 5, 6), seed=0).fit(progress_latents(10, seed=1))
@@ -85,7 +108,7 @@ def progress_model() -> GoalHMM:
 # --------------------------------------------------------------------------- likelihood
 
 
-def test_score_matches_brute_force_and_hmmlearn() -> None:
+def test_score_of_a_known_model_is_the_sum_over_state_paths() -> None:
     hmm = known_hmm(3)
     z = sample_sequences(hmm, 1, 5, seed=3)[0]
     goal = GoalHMM(candidates=(3,), n_init=1).fit(sample_sequences(hmm, 4, 20, seed=4))
@@ -96,12 +119,19 @@ def test_score_matches_brute_force_and_hmmlearn() -> None:
     goal.hmm_.covars_ = np.array([np.diag(c) for c in hmm.covars_])
     want = brute_force_loglik(hmm, z)
     assert goal.score(z) == pytest.approx(want, rel=1e-10)
-    assert goal.score(z) == pytest.approx(hmm.score(z), rel=1e-12)
+    # The hand-written forward recursion is the brute force too (checks the helper).
+    assert forward_loglik(hmm, z) == pytest.approx(want, rel=1e-10)
 
 
-def test_fitted_score_is_hmmlearn_score(progress_model: GoalHMM) -> None:
+def test_fitted_score_matches_brute_force(progress_model: GoalHMM) -> None:
+    """The fitted model scores by the forward algorithm: every state path summed
+    on a short prefix, the hand-written recursion on the whole sequence."""
     z = progress_latents(1, seed=50)[0]
-    assert progress_model.score(z) == progress_model.hmm_.score(z)
+    hmm = progress_model.hmm_
+    assert progress_model.score(z[:5]) == pytest.approx(
+        brute_force_loglik(hmm, z[:5]), rel=1e-9
+    )
+    assert progress_model.score(z) == pytest.approx(forward_loglik(hmm, z), rel=1e-9)
     assert isinstance(progress_model.hmm_, GaussianHMM)
     # Variance floor held through EM.
     assert np.all(progress_model.hmm_._covars_ >= progress_model.covar_floor_ * 0.999)
@@ -249,7 +279,7 @@ def test_monitor_accepts_forward_and_rejects_reversed(progress_model: GoalHMM) -
     for z in held_out:
         res = g.monitor(z)
         assert res.success and res.reason == "ok", res
-        assert res.log_likelihood == pytest.approx(g.score(z))
+        assert res.log_likelihood == pytest.approx(forward_loglik(g.hmm_, z))
         assert res.normalized_log_likelihood == pytest.approx(
             res.log_likelihood / len(z)
         )
@@ -297,11 +327,28 @@ def test_monitor_accepts_forward_and_rejects_reversed(progress_model: GoalHMM) -
 
 
 def test_raw_likelihood_option() -> None:
+    """``normalize_by_length=False`` thresholds log L itself, the default log L / T;
+    both against the hand-written forward recursion."""
     seqs = progress_latents(10, seed=1)
     raw = GoalHMM(candidates=(4,), normalize_by_length=False, seed=0).fit(seqs)
-    z = seqs[0]
-    assert raw.threshold_score(z) == pytest.approx(raw.score(z))
-    assert raw.monitor(z).score == pytest.approx(raw.score(z))
+    norm = GoalHMM(candidates=(4,), seed=0).fit(seqs)
+    for z in (seqs[0], seqs[3][::-1]):
+        ll_raw, ll_norm = forward_loglik(raw.hmm_, z), forward_loglik(norm.hmm_, z)
+        assert raw.threshold_score(z) == pytest.approx(ll_raw, rel=1e-9)
+        assert raw.monitor(z).score == pytest.approx(ll_raw, rel=1e-9)
+        assert raw.monitor(z).above_threshold == (ll_raw >= raw.threshold_)
+        assert norm.threshold_score(z) == pytest.approx(ll_norm / len(z), rel=1e-9)
+        assert norm.monitor(z).score == pytest.approx(ll_norm / len(z), rel=1e-9)
+        assert norm.monitor(z).above_threshold == (ll_norm / len(z) >= norm.threshold_)
+    # The threshold is set on the scores it is compared with.
+    np.testing.assert_allclose(
+        raw.train_scores_, [forward_loglik(raw.hmm_, z) for z in seqs], rtol=1e-9
+    )
+    np.testing.assert_allclose(
+        norm.train_scores_,
+        [forward_loglik(norm.hmm_, z) / len(z) for z in seqs],
+        rtol=1e-9,
+    )
 
 
 def test_save_load_roundtrip(tmp_path, progress_model: GoalHMM) -> None:

@@ -34,11 +34,13 @@ from lfd_drake.learning.reward import (
 from lfd_drake.rl.systems import (
     SAMPLE_DELAY,
     AddGoalMonitor,
-    DmpTrajectorySource,
     HmmMonitor,
     HmmReward,
-    KeyframeTrajectorySource,
     LatentEncoder,
+)
+from lfd_drake.rl.trajectory_sources import (
+    DmpTrajectorySource,
+    KeyframeTrajectorySource,
 )
 
 torch.set_num_threads(1)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -172,19 +170,15 @@ def test_segment_object_iou_with_table_and_distractor():
     assert len(pts) == mask.sum()
 
 
-def test_clustering_speed_20k_points():
+def test_clustering_20k_points_finds_the_four_boxes():
+    # Its speed is measured by ``lfd-drake bench`` (perception per frame), not here.
     rng = np.random.default_rng(6)
     a, b = _two_boxes(rng)
     P = np.concatenate([a, b, a + [0, 0.6, 0], b + [0, 0.6, 0]])  # 20k points
-    g.euclidean_clusters(P, 0.01)  # warm-up
-    reps = 20
-    t = time.perf_counter()
-    for _ in range(reps):
-        clusters = g.euclidean_clusters(P, radius=0.01, min_points=20)
-    dt = (time.perf_counter() - t) / reps
-    print(f"grid clustering of {len(P)} points: {dt * 1e3:.1f} ms")
+    clusters = g.euclidean_clusters(P, radius=0.01, min_points=20)
     assert len(clusters) == 4
-    assert dt < 0.05  # target < 10 ms; loose bound for a shared 2-core machine
+    # Each cluster is one whole box.
+    assert sorted(len(c) for c in clusters) == sorted([len(a), len(b)] * 2)
 
 
 def test_segmentation_iou_values():

@@ -9,7 +9,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 
-from lfd_drake import DIAGRAMS_DIR
 from lfd_drake.learning.pcae import PcaeFeatures
 from lfd_drake.perception.evaluate import PerceptionProbe
 from lfd_drake.perception.systems import (
@@ -17,6 +16,7 @@ from lfd_drake.perception.systems import (
     AddPerceptionChain,
     LoadPcae,
 )
+from lfd_drake.resources import scenario_file
 from lfd_drake.sim.scenario import LoadScenario
 from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
 
@@ -34,7 +34,7 @@ def _untrained_pcae() -> PcaeFeatures:
 def probe(request):
     name = request.param
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / f"{name}.scenario.yaml",
+        filename=scenario_file(name),
         data="cameras: {camera: {rgb: false}}",
     )
     return PerceptionProbe(scenario, name, pcae=_untrained_pcae())
@@ -105,7 +105,7 @@ def _chain_diagram(scenario, name, pcae):
 
 def test_perception_chain_in_a_diagram_outputs_pose_action_and_features():
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="cameras: {camera: {rgb: false}}",
     )
     diagram, station = _chain_diagram(scenario, "box1", _untrained_pcae())
@@ -135,7 +135,7 @@ def test_perception_chain_in_a_diagram_outputs_pose_action_and_features():
 
 def test_perception_chain_needs_depth_and_label():
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="cameras: {camera: {label: false}}",
     )
     builder = DiagramBuilder()
@@ -145,7 +145,7 @@ def test_perception_chain_needs_depth_and_label():
 
 
 def test_segmenter_ports_declare_the_expected_types():
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("box1"))
     from lfd_drake.perception.systems import ObjectSegmenter
 
     seg = ObjectSegmenter(scenario.cameras["camera"], [1, 2])
@@ -160,8 +160,9 @@ def test_segmenter_ports_declare_the_expected_types():
     assert seg.GetOutputPort("object_cloud").Eval(context).size() == 0
 
 
-@pytest.mark.skipif(not DEFAULT_PCAE_WEIGHTS.exists(), reason="weights not shipped yet")
 def test_shipped_pcae_weights_load_and_check_their_architecture(tmp_path):
+    # The package ships them: a missing file is a broken package, not a skip.
+    assert DEFAULT_PCAE_WEIGHTS.is_file(), f"{DEFAULT_PCAE_WEIGHTS} is missing"
     pcae = LoadPcae()
     assert pcae.n_points == 2048 and pcae.code_dim == 128
     small = PcaeFeatures(n_points=256)
@@ -182,7 +183,7 @@ def test_windowed_dilation_equals_the_whole_image_dilation():
     image's 2-iteration dilation."""
     from scipy import ndimage
 
-    from lfd_drake.perception.systems import _window
+    from lfd_drake.perception.geometry import mask_window
 
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -191,12 +192,12 @@ def test_windowed_dilation_equals_the_whole_image_dilation():
         mask[r : r + rng.integers(1, 6), c : c + rng.integers(1, 6)] = True
         other = rng.random(mask.shape) < 0.05  # set outside the box too
         full = ndimage.binary_dilation(mask, iterations=2)
-        win = _window(mask, pad=2)
+        win = mask_window(mask, pad=2)
         part = np.zeros_like(mask)
         part[win] = ndimage.binary_dilation(mask[win], iterations=2)
         np.testing.assert_array_equal(part, full)
         both = mask | other
-        box = _window(mask, pad=0)
+        box = mask_window(mask, pad=0)
         np.testing.assert_array_equal(
             ndimage.binary_dilation(both[win], iterations=2)[
                 box[0].start - win[0].start : box[0].stop - win[0].start,

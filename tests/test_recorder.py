@@ -7,16 +7,24 @@ import json
 import numpy as np
 import pytest
 
-from lfd_drake.data.dataset import load_arrays, load_dataset, summarize
-from lfd_drake.demos.recorder import MakeJobs, RecordOne, RecordSet
-from lfd_drake.demos.teachers import (
+from lfd_drake.data.load import load_arrays, load_dataset
+from lfd_drake.data.summary import summarize
+from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.demos.outcome import (
     CLOSE_SUCCESS_ANGLE,
     MAX_DISPLACEMENT,
     OPEN_SUCCESS_ANGLE,
-    LabelOutcome,
 )
+from lfd_drake.demos.recorder import MakeJobs, RecordOne, RecordSet
 from lfd_drake.learning.pcae import PcaeFeatures
-from lfd_drake.perception.systems import DEFAULT_PCAE_WEIGHTS
+from lfd_drake.perception.systems import DEFAULT_PCAE_WEIGHTS, LoadPcae
+from lfd_drake.resources import scenario_file
+from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.station import GetPlant, MakeStation
+
+#: The documented outcome thresholds (README): open above 1.5 rad, close below
+#: 0.15 rad, the box moved less than 2 cm.
+OPEN_RAD, CLOSE_RAD, MOVED_M = 1.5, 0.15, 0.02
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +39,16 @@ def pcae_file(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def box1_hinge_range() -> tuple[float, float]:
+    """The box1 lid hinge's position limits, from the station's plant."""
+    plant = GetPlant(
+        MakeStation(LoadScenario(filename=scenario_file("box1")), include_cameras=False)
+    )
+    hinge = plant.GetJointByName("lid_hinge", plant.GetModelInstanceByName("box1"))
+    return hinge.position_lower_limits()[0], hinge.position_upper_limits()[0]
+
+
+@pytest.fixture(scope="module")
 def recorded(tmp_path_factory, pcae_file):
     out = tmp_path_factory.mktemp("demos")
     jobs = MakeJobs("box1", "open", "keyframe", 2, 2, 2, seed=3, pcae_path=pcae_file)
@@ -41,34 +59,76 @@ def recorded(tmp_path_factory, pcae_file):
     return out, jobs, summary
 
 
-def test_small_recording_labels_match_physics(recorded):
+def test_small_recording_labels_match_physics(recorded, box1_hinge_range):
     out, jobs, summary = recorded
     assert summary["failed"] == [] and summary["recorded"] == 8
+    assert (OPEN_SUCCESS_ANGLE, CLOSE_SUCCESS_ANGLE, MAX_DISPLACEMENT) == (
+        OPEN_RAD,
+        CLOSE_RAD,
+        MOVED_M,
+    )
+    lower, upper = box1_hinge_range
     demos = load_dataset(out)
     assert len(demos) == 8
     for d in demos:
+        # The label, from the recorded physics and the documented thresholds.
+        lid_in_class = (
+            d.final_opening > OPEN_RAD
+            if d.skill == "open"
+            else d.final_opening < CLOSE_RAD
+        )
+        assert d.success == (lid_in_class and d.object_displacement < MOVED_M)
         assert d.label_agrees
         assert d.success == (d.label == "positive")
-        assert LabelOutcome(d.skill, d.final_opening, d.object_displacement) == (
-            d.success
-        )
-        lid_in_class = (
-            d.final_opening > OPEN_SUCCESS_ANGLE
-            if d.skill == "open"
-            else d.final_opening < CLOSE_SUCCESS_ANGLE
-        )
-        if d.label == "positive":
-            assert lid_in_class and d.object_displacement < MAX_DISPLACEMENT
-        else:
+        if d.label == "near_miss":
             # A near-miss fails on the lid, or by knocking the box away.
-            assert (not lid_in_class) or d.object_displacement >= MAX_DISPLACEMENT
-        # The ground-truth log at the last frame agrees with the outcome.
-        assert d.lid_angle_true is not None
+            assert (not lid_in_class) or d.object_displacement >= MOVED_M
+        # The ground truth of every frame: a finite angle the hinge can take.
+        assert d.lid_angle_true.shape == (d.n_frames,)
+        assert np.all(np.isfinite(d.lid_angle_true))
+        assert np.all(d.lid_angle_true >= lower - 1e-3)
+        assert np.all(d.lid_angle_true <= upper + 1e-3)
+        assert d.final_opening <= d.max_opening + 1e-9
+        assert lower - 1e-3 <= d.final_opening <= upper + 1e-3
     near = [d for d in demos if d.label == "near_miss"]
     assert all(d.near_miss_kind for d in near)
     # Near-misses almost succeeded: the lid moved on most of them.
     opens = [d for d in near if d.skill == "open"]
     assert max(d.max_opening for d in opens) > 0.3
+
+
+def test_ground_truth_lid_angle_is_the_plants_hinge_angle(pcae_file):
+    """``lid_angle_true`` at a frame, and the outcome's final opening, are the
+    plant's hinge angle at that time (mid-sweep, where the lid moves): the same
+    scripted episode run to the frame's time, and read from the plant there."""
+    scenario = LoadScenario(
+        filename=scenario_file("box1"), data="cameras: {camera: {rgb: false}}"
+    )
+    runner = EpisodeRunner(
+        scenario,
+        perception_object="box1",
+        pcae=LoadPcae(pcae_file),
+        camera_holds=False,
+        record_period=None,
+    )
+    plant = GetPlant(runner.station)
+    hinge = plant.GetJointByName("lid_hinge", plant.GetModelInstanceByName("box1"))
+    at = 5.0  # the scripted sweep lifts the lid from about 3.8 s to 7 s
+
+    def run(**kwargs):
+        return runner.RunScripted(
+            "box1", "open", rng=np.random.default_rng(3), **kwargs
+        )
+
+    to_frame = run(duration=at)
+    angle = hinge.get_angle(plant.GetMyContextFromRoot(runner.simulator.get_context()))
+    assert 0.3 < angle < hinge.position_upper_limits()[0]
+    assert to_frame.final_opening["box1"] == pytest.approx(angle, abs=1e-12)
+    sampled = run(duration=at + 0.5, sample_times=[at])
+    np.testing.assert_array_equal(sampled.frames["time"], [at])
+    assert sampled.frames["lid_angle_true"][0] == pytest.approx(angle, abs=1e-9)
+    # Half a second later the lid has gone on rising.
+    assert sampled.final_opening["box1"] > angle + 0.1
 
 
 def test_keyframe_demos_have_3_to_8_frames_and_perception(recorded):
@@ -124,7 +184,7 @@ def test_same_seed_reproduces_the_same_demo(recorded, pcae_file):
 
 
 def test_lid_angle_plot_separates_positives_from_near_misses(recorded, tmp_path):
-    from lfd_drake.data.dataset import plot_lid_angles
+    from lfd_drake.data.plots import plot_lid_angles
 
     out, _, _ = recorded
     png = tmp_path / "lid.png"
@@ -141,25 +201,25 @@ def test_lid_angle_plot_separates_positives_from_near_misses(recorded, tmp_path)
 
 
 def test_dataset_spec_errors_name_the_file_and_field(tmp_path):
-    from lfd_drake.data.spec import LoadDatasetSpec
+    from lfd_drake.demos.build import LoadRecordableSpec
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("sets:\n- {object: box1, skill: pour, mode: keyframe}\n")
     with pytest.raises(ValueError, match=r"bad.yaml: sets\[0\].skill"):
-        LoadDatasetSpec(bad)
+        LoadRecordableSpec(bad)
     bad.write_text("sets:\n- {object: box1, skill: open, mode: keyframe, extra: 1}\n")
     with pytest.raises(ValueError, match="bad.yaml.*extra"):
-        LoadDatasetSpec(bad)
+        LoadRecordableSpec(bad)
     bad.write_text("sets:\n- {object: box9, skill: open, mode: keyframe}\n")
     with pytest.raises(ValueError, match="box9.scenario.yaml not found"):
-        LoadDatasetSpec(bad)
+        LoadRecordableSpec(bad)
 
 
 def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
-    from lfd_drake import DATASETS_DIR
-    from lfd_drake.data.spec import JobsFromSpec, LoadDatasetSpec
+    from lfd_drake.demos.build import JobsFromSpec, LoadRecordableSpec
+    from lfd_drake.resources import dataset_spec_file
 
-    spec = LoadDatasetSpec(DATASETS_DIR / "standard.yaml")
+    spec = LoadRecordableSpec(dataset_spec_file("standard"))
     counts = {
         (s.object, s.skill, s.mode): (s.positives, s.near_misses) for s in spec.sets
     }
@@ -178,7 +238,7 @@ def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
     assert len({(j.object_name, j.skill, j.mode, j.demo_index) for j in jobs}) == len(
         jobs
     )
-    assert len(JobsFromSpec(LoadDatasetSpec(DATASETS_DIR / "small.yaml"))) == 64
+    assert len(JobsFromSpec(LoadRecordableSpec(dataset_spec_file("small")))) == 64
 
 
 def test_dataset_build_records_resumes_and_keeps_its_definition(tmp_path, pcae_file):

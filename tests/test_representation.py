@@ -11,9 +11,9 @@ from lfd_drake.learning.baselines import (
     UmapRepresentation,
     make_representation,
 )
-from lfd_drake.learning.representation import (
+from lfd_drake.learning.representation import ThesisModel
+from lfd_drake.learning.thesis_network import (
     ABLATIONS,
-    ThesisModel,
     ThesisModelConfig,
     ThesisNetwork,
     pad_demos,
@@ -316,15 +316,16 @@ def test_select_fn_keeps_best_epoch_and_validation_history() -> None:
     assert all(np.isfinite(v) for _, v in m.val_history_)
 
 
-def test_fit_under_thirty_seconds_for_thesis_sized_data() -> None:
-    import time
-
+def test_fit_on_thesis_sized_data() -> None:
+    # 20 demos of 128-D features, 100 of the 400 epochs (its speed is measured by
+    # ``lfd-drake bench``, not here).
     demos = progress_demos(20, seed=4, d=128, t_range=(8, 30))
     cfg = ThesisModelConfig.for_mode("keyframe", epochs=100)
-    t0 = time.perf_counter()
-    ThesisModel(cfg).fit(demos)
-    # 100 of the 400 epochs: budget a quarter of the 30 s (with slack for a busy box).
-    assert time.perf_counter() - t0 < 15.0
+    m = ThesisModel(cfg).fit(demos)
+    assert len(m.history_) == 100 and np.all(np.isfinite(m.history_))
+    assert m.history_[-1] < 0.5 * m.history_[0]
+    z = m.transform(demos[0][0])
+    assert z.shape == (len(demos[0][0]), cfg.latent_dim) and np.all(np.isfinite(z))
 
 
 # ------------------------------------------------------------------------ persistence

@@ -1,4 +1,4 @@
-"""The RL rollout loop in Drake (lfd_drake.rl.search): real station, perception, PCAE,
+"""The RL rollout loop in Drake (lfd_drake.rl): real station, perception, PCAE,
 goal HMM, PI2-ES-Cov; small sizes (2 demos, 1 episode of 2 rollouts)."""
 
 from __future__ import annotations
@@ -11,20 +11,20 @@ import numpy as np
 import pytest
 import torch
 
-from lfd_drake.learning.policy_search import PI2ESCov, _from_json
+from lfd_drake import rl
+from lfd_drake.learning.policy_search import PI2ESCov, from_json
 from lfd_drake.learning.reward import episode_return, forward_beliefs
-from lfd_drake.rl import search as rl
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def scenario():
-    from lfd_drake import DIAGRAMS_DIR
+    from lfd_drake.resources import scenario_file
     from lfd_drake.sim.scenario import LoadScenario
 
     return LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="cameras: {camera: {rgb: false}}",
     )
 
@@ -32,7 +32,7 @@ def scenario():
 def _two_demo_models(scenario, mode: str, *, seed: int, style: str, **action_options):
     """Two perceived box1-open demos of a teacher style, a PCA goal model on them
     and the mode's action model: ``(demos, rep, hmm, values, model)``."""
-    from lfd_drake.demos.teachers import TEACHER_STYLES
+    from lfd_drake.demos.styles import TEACHER_STYLES
 
     torch.set_num_threads(1)
     demos = rl.RecordActionDemos(
@@ -136,7 +136,7 @@ def test_one_episode_in_drake_and_resume(learned, tmp_path):
         assert again["greedy_return"] == report["greedy_return"]
         # The saved search continues bit-identically.
         saved = learned["model"].MakeSearch(cfg.search_config(), 0)
-        saved.load_state_dict(_from_json(state["search"]))
+        saved.load_state_dict(from_json(state["search"]))
         fresh = learned["model"].MakeSearch(cfg.search_config(), 0)
         thetas = fresh.ask()
         fresh.tell(thetas, np.asarray(returns))
@@ -238,7 +238,7 @@ def test_parallel_rollouts_match_serial_and_failures_are_recorded(short):
 
 
 def report_thetas(state: dict) -> np.ndarray:
-    return np.asarray(_from_json(state["search"])["pool_thetas"])
+    return np.asarray(from_json(state["search"])["pool_thetas"])
 
 
 def test_search_state_file_round_trip(tmp_path):
@@ -252,21 +252,12 @@ def test_search_state_file_round_trip(tmp_path):
 
 
 def test_experiment_rl_is_registered_and_parses():
-    import argparse
+    from lfd_drake.cli import build_parser
+    from lfd_drake.cli.rl_commands import rl_settings
+    from lfd_drake.experiments.reinforcement_report import format_table, summarize
+    from lfd_drake.experiments.settings import RlSettings
 
-    from lfd_drake.experiments import EXPERIMENT_REGISTRARS, add_experiment_parser
-    from lfd_drake.experiments.reinforcement import (
-        RlSettings,
-        _settings_from_args,
-        format_table,
-        register_rl,
-        summarize,
-    )
-
-    assert register_rl in EXPERIMENT_REGISTRARS
-    parser = argparse.ArgumentParser()
-    add_experiment_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(
+    args = build_parser().parse_args(
         [
             "experiment",
             "rl",
@@ -286,7 +277,7 @@ def test_experiment_rl_is_registered_and_parses():
             "3",
         ]
     )
-    s = _settings_from_args(args)
+    s = rl_settings(args)
     assert (s.skill, s.mode, s.n_episodes, s.n_rollouts) == ("close", "keyframe", 3, 5)
     assert s == RlSettings.quick(skill="close", mode="keyframe", n_episodes=3)
     assert RlSettings().n_episodes == 5 and RlSettings().n_rollouts == 6
@@ -337,18 +328,56 @@ def test_early_stop_extrapolates_the_return(short, monkeypatch):
     assert full.sim_seconds == pytest.approx(path_end + 0.6)
 
 
+def _hand_keyframe_rewards(goal_hmm, values, Z, valid) -> np.ndarray:
+    """r_t = p_t . V with p_t the forward-filtered belief, by hand from the HMM's
+    parameters (diagonal Gaussians written out; a frame without an observation
+    gets the transition-only prediction)."""
+    hmm = goal_hmm.hmm_
+    means = np.asarray(hmm.means_)
+    var = np.array([np.diag(c) for c in hmm.covars_])
+    V = np.asarray(getattr(values, "values_", values), dtype=float)
+    belief = None
+    out = []
+    for t, (z, ok) in enumerate(zip(Z, valid, strict=True)):
+        prior = np.asarray(hmm.startprob_) if t == 0 else belief @ hmm.transmat_
+        if ok:
+            log_b = -0.5 * (
+                np.sum((z - means) ** 2 / var, axis=1)
+                + np.sum(np.log(2 * np.pi * var), axis=1)
+            )
+            post = prior * np.exp(log_b - log_b.max())
+            belief = post / post.sum()
+        else:
+            belief = prior / prior.sum()
+        out.append(float(belief @ V))
+    return np.asarray(out)
+
+
 def test_keyframe_returns(scenario):
-    """Keyframe mode: the return is the sum, mean or last of the keyframes' POMRP
-    rewards, as asked; an unknown kind is refused before anything is built."""
+    """Keyframe mode: the return is the sum (the default), mean or last of the
+    keyframes' POMRP rewards, as asked, each against the rewards computed by hand
+    from the rollout's latents; an unknown kind is refused before anything is
+    built."""
     demos, rep, hmm, values, model = _two_demo_models(
         scenario, "keyframe", seed=5, style="careful"
     )
     args = (scenario, "box1", "open", model, rep, hmm, values)
     with pytest.raises(ValueError, match="keyframe_return"):
         rl.RolloutDiagram(*args, keyframe_return="first")
-    rollouts = rl.RolloutDiagram(*args, keyframe_return="last", record_period=None)
-    res = rollouts.Rollout(model.initial_params(), np.random.default_rng([0, 0, 0]))
-    rewards = np.asarray(res.frames["rewards"])
-    assert len(rewards) == res.n_frames >= 3
-    assert res.ret == pytest.approx(rewards[-1], abs=1e-9)
-    assert res.ret != pytest.approx(rewards.sum())
+    theta = model.initial_params()
+    for kind in (None, "mean", "last"):
+        options = {} if kind is None else {"keyframe_return": kind}
+        rollouts = rl.RolloutDiagram(*args, record_period=None, **options)
+        res = rollouts.Rollout(theta, np.random.default_rng([0, 0, 0]))
+        f = res.frames
+        assert len(f["valid"]) == res.n_frames >= 3 and f["valid"].sum() >= 2
+        hand = _hand_keyframe_rewards(hmm, values, f["latent"], f["valid"])
+        np.testing.assert_allclose(f["rewards"], hand, rtol=1e-9, atol=1e-12)
+        want = {
+            None: hand.sum(),  # sum_t p_t . V, the thesis's return
+            "mean": hand.sum() / len(hand),
+            "last": hand[-1],
+        }[kind]
+        assert res.ret == pytest.approx(want, rel=1e-9, abs=1e-12), kind
+    # The three differ on this rollout (so each assert above tells them apart).
+    assert len({round(hand.sum(), 6), round(hand.mean(), 6), round(hand[-1], 6)}) == 3

@@ -14,8 +14,8 @@ from pydrake.multibody.parsing import (
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 
-from lfd_drake import DIAGRAMS_DIR, MODELS_DIR
 from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.resources import diagrams_dir, models_dir, scenario_file
 from lfd_drake.sim.panda import HOME_Q, PANDA_URDF, ensure_panda_model
 from lfd_drake.sim.replay import MeshcatHtmlPaths, ReplayInMeshcat, TrajectoryLog
 from lfd_drake.sim.scenario import LoadScenario, ScenarioError
@@ -29,9 +29,9 @@ from lfd_drake.sim.station import (
     ResetRobot,
 )
 
-SCENARIOS = sorted(DIAGRAMS_DIR.glob("*.scenario.yaml"))
+SCENARIOS = sorted(diagrams_dir().glob("*.scenario.yaml"))
 DMD_FILES = sorted(
-    p for p in MODELS_DIR.glob("*.dmd.yaml") if "drake_models" not in p.name
+    p for p in models_dir().glob("*.dmd.yaml") if "drake_models" not in p.name
 )
 
 
@@ -42,7 +42,9 @@ def _parser():
     return plant, parser
 
 
-@pytest.mark.parametrize("sdf", sorted(MODELS_DIR.glob("*.sdf")), ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "sdf", sorted(models_dir().glob("*.sdf")), ids=lambda p: p.name
+)
 def test_every_model_file_parses(sdf):
     plant, parser = _parser()
     instances = parser.AddModels(str(sdf))
@@ -103,7 +105,7 @@ def test_every_directive_fragment_parses(dmd):
 def test_objects_geometry_table_matches_the_models(box1_scenario):
     plant, parser = _parser()
     for name in OBJECT_GEOMETRY:
-        parser.AddModels(str(MODELS_DIR / f"{name}.sdf"))
+        parser.AddModels(str(models_dir() / f"{name}.sdf"))
     plant.Finalize()
     context = plant.CreateDefaultContext()
     for name, geom in OBJECT_GEOMETRY.items():
@@ -131,12 +133,39 @@ def test_every_scenario_builds_and_simulates_one_second(path):
     station.GetInputPort("panda.X_WE_desired").FixValue(context, X_WE)
     station.GetInputPort("panda.gripper_width_desired").FixValue(context, [0.0])
     station.GetInputPort("panda.use_robot_state").FixValue(context, False)
+
+    def objects() -> dict[str, tuple[float, np.ndarray]]:
+        return {
+            o.name: (
+                station.GetOutputPort(f"{o.name}.{o.opening_signal}").Eval(context)[0],
+                station.GetOutputPort(f"{o.name}.ground_truth_X_WO")
+                .Eval(context)
+                .translation(),
+            )
+            for o in scenario.objects
+        }
+
+    start = objects()
     simulator.AdvanceTo(1.0)
-    assert context.get_time() == pytest.approx(1.0)
+    # The Panda holds its home pose, at rest.
+    state = station.GetOutputPort("panda.state").Eval(context)
+    assert np.max(np.abs(state[:7] - np.asarray(scenario.robot.home_q))) < 1e-3
+    assert np.max(np.abs(state[9:16])) < 1e-3
+    X_now = station.GetOutputPort("panda.X_WE").Eval(context)
+    assert np.linalg.norm(X_now.translation() - X_WE.translation()) < 1e-3
     for obj in scenario.objects:
-        assert np.isfinite(
-            station.GetOutputPort(f"{obj.name}.{obj.opening_signal}").Eval(context)[0]
-        )
+        opening0, p0 = start[obj.name]
+        opening, p = objects()[obj.name]
+        assert opening0 == pytest.approx(obj.initial_opening, abs=1e-9)
+        if obj.initial_opening == 0.0:
+            # Nothing touched it: a closed lid (or drawer) stays closed.
+            assert abs(opening) < 0.01, (obj.name, opening)
+        else:
+            # A lid opened below vertical falls toward closed under gravity.
+            assert obj.kind == "hinged_lid" and obj.initial_opening < np.pi / 2
+            assert 0.0 <= opening < obj.initial_opening - 0.1, (obj.name, opening)
+        # The object only settles on the table: it does not move.
+        assert np.linalg.norm(p - p0) < 0.003, (obj.name, p - p0)
 
 
 def test_panda_holds_its_home_pose(box1_scenario):
@@ -175,7 +204,7 @@ def test_controller_actuation_order_matches_the_joints(box1_scenario):
 
 @pytest.mark.parametrize("object_name", ["box1", "box2"])
 def test_scripted_path_opens_the_closed_lid(object_name):
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file(object_name))
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
     result = runner.RunScripted(object_name, "open", rng=np.random.default_rng(3))
     assert result.openings[object_name][0] < 0.01  # it started closed
@@ -185,7 +214,7 @@ def test_scripted_path_opens_the_closed_lid(object_name):
 
 @pytest.mark.parametrize("object_name", ["box1", "box2"])
 def test_scripted_path_closes_the_open_lid(object_name):
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file(object_name))
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
     result = runner.RunScripted(object_name, "close", rng=np.random.default_rng(4))
     assert result.openings[object_name][0] > 1.9  # it started open
@@ -301,12 +330,12 @@ def test_truncated_trajectory_file_is_reported_by_name(tmp_path):
 
 def test_scenario_errors_name_the_file_and_field(tmp_path):
     bad = tmp_path / "bad.scenario.yaml"
-    bad.write_text((DIAGRAMS_DIR / "box1.scenario.yaml").read_text() + "\nbogus: 1\n")
+    bad.write_text(scenario_file("box1").read_text() + "\nbogus: 1\n")
     with pytest.raises(ScenarioError, match=r"bad\.scenario\.yaml.*bogus"):
         LoadScenario(filename=bad)
     with pytest.raises(ScenarioError, match=r"objects\[0\]\.yaw_range_deg"):
         LoadScenario(
-            filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+            filename=scenario_file("box1"),
             data="objects: [{name: box1, yaw_range_deg: [10, 0]}]",
         )
     with pytest.raises(ScenarioError, match="depth_noise.dropout"):
@@ -318,8 +347,8 @@ def test_scenario_errors_name_the_file_and_field(tmp_path):
 def test_scenario_base_file_is_overridden_field_by_field(tmp_path):
     from lfd_drake.sim.scenario import DumpScenario
 
-    fast = LoadScenario(filename=DIAGRAMS_DIR / "box1_fast.scenario.yaml")
-    full = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    fast = LoadScenario(filename=scenario_file("box1_fast"))
+    full = LoadScenario(filename=scenario_file("box1"))
     camera = fast.cameras["camera"]
     assert (camera.width, camera.height) == (320, 240)
     assert camera.fps == full.cameras["camera"].fps  # kept from the base
@@ -361,7 +390,7 @@ def test_panda_visual_meshes_have_at_most_the_scenario_faces():
 
 def test_scenario_layers_file_then_data():
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="random_seed: 42\ncameras: {camera: {rgb: false}}",
     )
     assert scenario.random_seed == 42
@@ -373,7 +402,7 @@ def test_scenario_layers_file_then_data():
 @pytest.mark.network
 def test_drake_models_panda_variant_when_downloadable():
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data=(
             "directives:\n"
             "- add_directives: {file: package://lfd_drake/panda_drake_models.dmd.yaml}\n"
@@ -402,7 +431,7 @@ def test_drawer_geometry_table_matches_the_model():
     from lfd_drake.sim.scripted import DRAWER_GEOMETRY
 
     plant, parser = _parser()
-    parser.AddModels(str(MODELS_DIR / "drawer.sdf"))
+    parser.AddModels(str(models_dir() / "drawer.sdf"))
     plant.Finalize()
     geom = DRAWER_GEOMETRY["drawer"]
     slide = plant.GetJointByName("drawer_slide")
@@ -411,7 +440,7 @@ def test_drawer_geometry_table_matches_the_model():
     assert slide.position_lower_limits()[0] == 0.0
     assert slide.position_upper_limits()[0] == pytest.approx(geom.max_opening)
     assert slide.default_damping() > 0 and geom.close_start < geom.max_opening
-    text = (MODELS_DIR / "drawer.sdf").read_text()
+    text = (models_dir() / "drawer.sdf").read_text()
 
     def pose_size(name):
         block = text[text.index(f'<collision name="{name}">') :]
@@ -432,10 +461,10 @@ def test_drawer_geometry_table_matches_the_model():
 @pytest.mark.parametrize("skill", ["open", "close"])
 @pytest.mark.parametrize("object_name", NEW_OBJECTS)
 def test_new_objects_scripted_path_reaches_success(object_name, skill):
-    from lfd_drake.demos.teachers import LabelOutcome
+    from lfd_drake.demos.outcome import LabelOutcome
     from lfd_drake.sim.scripted import StartOpening
 
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file(object_name))
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
     result = runner.RunScripted(object_name, skill, rng=np.random.default_rng(3))
     start = result.openings[object_name][0]
@@ -451,7 +480,7 @@ def test_new_objects_are_segmented_and_posed(object_name):
     from lfd_drake.perception.evaluate import PerceptionProbe
 
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / f"{object_name}.scenario.yaml",
+        filename=scenario_file(object_name),
         data="cameras: {camera: {rgb: false}}",
     )
     probe = PerceptionProbe(scenario, object_name)

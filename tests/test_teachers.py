@@ -13,26 +13,33 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from lfd_drake import DIAGRAMS_DIR, MODELS_DIR
 from lfd_drake.demos.episode import EpisodeRunner
-from lfd_drake.demos.teachers import (
+from lfd_drake.demos.near_misses import NEAR_MISS_KINDS, NearMissKinds
+from lfd_drake.demos.outcome import (
     CLOSE_SUCCESS_ANGLE,
+    DRAWER_CLOSE_SUCCESS,
+    DRAWER_OPEN_SUCCESS,
     MAX_DISPLACEMENT,
-    NEAR_MISS,
-    NEAR_MISS_KINDS,
     OPEN_SUCCESS_ANGLE,
-    POSITIVE,
-    TEACHER_STYLES,
     DemonstrationError,
-    HandJitter,
     LabelOutcome,
     Mismatch,
     Outcome,
+    SuccessThreshold,
+)
+from lfd_drake.demos.plans import NEAR_MISS, POSITIVE, HandJitter
+from lfd_drake.demos.styles import (
+    TEACHER_STYLES,
+    LoadTeacherStyles,
+    TeacherStyle,
+    TeacherStyleError,
+)
+from lfd_drake.demos.teachers import (
     RecordDemonstration,
     RecordDemonstrations,
     Teacher,
-    TeacherStyle,
 )
+from lfd_drake.resources import models_dir, scenario_file
 from lfd_drake.sim.scenario import LoadScenario
 from lfd_drake.sim.scripted import OBJECT_GEOMETRY, LidPathParams, lid_path
 from lfd_drake.sim.station import SolveInverseKinematics
@@ -43,13 +50,13 @@ SKILLS = ("open", "close")
 
 @pytest.fixture(scope="module")
 def runner1():
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "box1.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("box1"))
     return EpisodeRunner(scenario, include_cameras=False, record_period=0.1)
 
 
 @pytest.fixture(scope="module")
 def runner2():
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "box2.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("box2"))
     return EpisodeRunner(scenario, include_cameras=False, record_period=None)
 
 
@@ -90,6 +97,174 @@ def test_there_are_several_valid_styles():
         Teacher("careful", 0).Plan("box1", "open", 0, kind="fell_back")
     for skill in SKILLS:
         assert len(NEAR_MISS_KINDS[skill]) >= 3
+
+
+#: Every field of the named styles, as the code had them before they moved to
+#: ``teacher_styles.yaml`` (defaults, then each style's own values).
+_STYLE_DEFAULTS = dict(
+    description="",
+    speed=(1.0, 1.0),
+    pitch_deg=(25.0, 25.0),
+    press=(0.006, 0.006),
+    along_open=(1.0, 1.0),
+    along_close=(0.75, 0.75),
+    lateral=(0.0, 0.0),
+    sweep_to_open=(1.8, 1.8),
+    sweep_to_close=(1.2, 1.2),
+    standoff=(1.0, 1.0),
+    approach_height=(0.0, 0.0),
+    pause=(0.3, 0.3),
+    sweep_points=(6, 6),
+    hesitation_prob=0.0,
+    hesitation=(0.5, 0.5),
+    jitter=0.0,
+    extra_waypoints=(0, 0),
+    keyframe_dwell=(0.4, 0.4),
+    sweep_keyframes=(2, 2),
+    marks_approach=True,
+    marks_retreat=False,
+    end_hold=0.8,
+    drawer_open_to=(0.11, 0.11),
+    drawer_close_to=(-0.003, -0.003),
+)
+_STYLE_VALUES = {
+    "careful": dict(
+        description="slow and steady, centred on the tab, marks many keyframes",
+        speed=(1.2, 1.5),
+        pitch_deg=(22.0, 30.0),
+        press=(0.005, 0.008),
+        along_open=(0.98, 1.0),
+        along_close=(0.7, 0.8),
+        lateral=(-0.01, 0.01),
+        sweep_to_open=(1.75, 1.9),
+        sweep_to_close=(1.1, 1.3),
+        standoff=(1.0, 1.3),
+        approach_height=(0.0, 0.03),
+        pause=(0.3, 0.6),
+        sweep_points=(6, 8),
+        jitter=0.001,
+        keyframe_dwell=(0.4, 0.6),
+        sweep_keyframes=(2, 3),
+        marks_approach=True,
+        marks_retreat=True,
+        drawer_open_to=(0.10, 0.12),
+        drawer_close_to=(-0.004, -0.002),
+    ),
+    "quick": dict(
+        description="fast, few waypoints and few keyframes, barely pauses",
+        speed=(0.5, 0.7),
+        pitch_deg=(20.0, 35.0),
+        press=(0.004, 0.009),
+        along_open=(0.96, 1.0),
+        along_close=(0.6, 0.85),
+        lateral=(-0.02, 0.02),
+        sweep_to_open=(1.65, 1.85),
+        sweep_to_close=(1.2, 1.45),
+        standoff=(0.9, 1.1),
+        approach_height=(0.0, 0.02),
+        pause=(0.1, 0.2),
+        sweep_points=(4, 5),
+        jitter=0.002,
+        keyframe_dwell=(0.15, 0.25),
+        sweep_keyframes=(1, 1),
+        marks_approach=False,
+        end_hold=0.6,
+        drawer_open_to=(0.09, 0.12),
+        drawer_close_to=(-0.006, 0.0),
+    ),
+    "sloppy": dict(
+        description="imprecise contact, wobbly approach, a few mm of hand jitter",
+        speed=(0.8, 1.2),
+        pitch_deg=(15.0, 38.0),
+        press=(0.003, 0.011),
+        along_open=(0.95, 1.02),
+        along_close=(0.55, 0.9),
+        lateral=(-0.03, 0.03),
+        sweep_to_open=(1.65, 1.95),
+        sweep_to_close=(1.0, 1.45),
+        standoff=(0.8, 1.5),
+        approach_height=(0.0, 0.05),
+        pause=(0.0, 0.4),
+        sweep_points=(4, 7),
+        hesitation_prob=0.3,
+        hesitation=(0.2, 0.6),
+        jitter=0.004,
+        extra_waypoints=(1, 3),
+        keyframe_dwell=(0.2, 0.5),
+        sweep_keyframes=(1, 2),
+        marks_approach=False,
+        drawer_open_to=(0.09, 0.125),
+        drawer_close_to=(-0.008, 0.0),
+    ),
+    "hesitant": dict(
+        description="slow, long pauses at contact and mid-sweep",
+        speed=(1.1, 1.6),
+        pitch_deg=(20.0, 30.0),
+        press=(0.004, 0.008),
+        along_open=(0.97, 1.0),
+        along_close=(0.65, 0.85),
+        lateral=(-0.015, 0.015),
+        sweep_to_open=(1.7, 1.9),
+        sweep_to_close=(1.1, 1.35),
+        standoff=(1.1, 1.5),
+        approach_height=(0.01, 0.04),
+        pause=(0.6, 1.2),
+        sweep_points=(6, 8),
+        hesitation_prob=0.8,
+        hesitation=(0.4, 1.0),
+        jitter=0.002,
+        extra_waypoints=(1, 2),
+        keyframe_dwell=(0.5, 0.9),
+        sweep_keyframes=(2, 3),
+        marks_approach=True,
+        drawer_open_to=(0.095, 0.115),
+        drawer_close_to=(-0.005, -0.001),
+    ),
+}
+
+
+def test_the_shipped_styles_have_the_values_of_the_code_they_replace():
+    import dataclasses as dc
+
+    assert list(TEACHER_STYLES) == list(_STYLE_VALUES)  # the order too
+    for name, own in _STYLE_VALUES.items():
+        style = TEACHER_STYLES[name]
+        assert style.name == name
+        want = {**_STYLE_DEFAULTS, **own}
+        assert {f.name for f in dc.fields(TeacherStyle)} == {"name", *want}
+        for field, value in want.items():
+            got = getattr(style, field)
+            if isinstance(value, tuple):  # ranges are stored as lists
+                assert isinstance(got, list), (name, field, got)
+                got = tuple(got)
+                assert [type(v) for v in got] == [type(v) for v in value]
+            assert got == value and type(got) is type(value), (name, field, got)
+    # A style built in code equals the one loaded from the file.
+    quick = TeacherStyle(name="quick", **_STYLE_DEFAULTS | _STYLE_VALUES["quick"])
+    assert quick == TEACHER_STYLES["quick"]
+
+
+def test_a_bad_styles_file_names_the_file_the_style_and_the_field(tmp_path):
+    good = "speed: [1.0, 1.2]"
+    cases = {
+        "spede: [1.0, 1.2]": "spede",  # unknown field
+        "speed: [1.2, 1.0]": "'bad'.speed",  # empty range
+        "speed: [1.0]": "'bad'.speed",  # not a range
+        "pitch_deg: fast": "pitch_deg",  # not numbers
+        "hesitation_prob: 1.5": "'bad'.hesitation_prob",
+        "name: other": "name must equal its key 'bad'",
+    }
+    for text, field in cases.items():
+        path = tmp_path / "styles.yaml"
+        path.write_text(f"good:\n  {good}\nbad:\n  {text}\n")
+        with pytest.raises(TeacherStyleError) as error:
+            LoadTeacherStyles(path)
+        message = str(error.value)
+        assert str(path) in message and "bad" in message and field in message, text
+    path.write_text(f"good:\n  {good}\n")
+    assert LoadTeacherStyles(path)["good"].speed == [1.0, 1.2]
+    with pytest.raises(TeacherStyleError, match="not found"):
+        LoadTeacherStyles(tmp_path / "none.yaml")
 
 
 def test_same_seed_gives_the_same_plan():
@@ -232,13 +407,13 @@ def test_geometry_table_has_the_models_walls():
     plant = MultibodyPlant(0.004)
     parser = Parser(plant)
     for name in OBJECT_GEOMETRY:
-        parser.AddModels(str(MODELS_DIR / f"{name}.sdf"))
+        parser.AddModels(str(models_dir() / f"{name}.sdf"))
     plant.Finalize()
     context = plant.CreateDefaultContext()
     for name, geom in OBJECT_GEOMETRY.items():
         lid = plant.GetBodyByName("lid", plant.GetModelInstanceByName(name))
         tip_x = lid.EvalPoseInWorld(context).translation()[0] - geom.lid_length
-        text = (MODELS_DIR / f"{name}.sdf").read_text()
+        text = (models_dir() / f"{name}.sdf").read_text()
         front = _wall_face(text, "front_wall_collision", axis=0, sign=-1)
         side = _wall_face(text, "left_wall_collision", axis=1, sign=+1)
         assert front - tip_x == pytest.approx(geom.front_overhang, abs=1e-6)
@@ -421,18 +596,11 @@ def test_lid_path_names_the_lid_angle_it_follows():
 
 @pytest.fixture(scope="module")
 def drawer_runner():
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "drawer.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("drawer"))
     return EpisodeRunner(scenario, include_cameras=False, record_period=None)
 
 
 def test_drawer_thresholds_kinds_and_labels():
-    from lfd_drake.demos.teachers import (
-        DRAWER_CLOSE_SUCCESS,
-        DRAWER_OPEN_SUCCESS,
-        NearMissKinds,
-        SuccessThreshold,
-    )
-
     assert SuccessThreshold("open", "drawer") == DRAWER_OPEN_SUCCESS == 0.08
     assert SuccessThreshold("close", "drawer") == DRAWER_CLOSE_SUCCESS == 0.01
     assert SuccessThreshold("open", "oct1") == OPEN_SUCCESS_ANGLE
@@ -466,8 +634,6 @@ def test_drawer_thresholds_kinds_and_labels():
 def test_drawer_demonstrations_are_labelled_by_physics(
     drawer_runner, skill, kind, style, caplog
 ):
-    from lfd_drake.demos.teachers import NearMissKinds, SuccessThreshold
-
     caplog.set_level(logging.WARNING)
     demo = RecordDemonstration(
         drawer_runner, Teacher(style, 7), "drawer", skill, 0, kind=kind
@@ -498,7 +664,7 @@ def test_drawer_demonstrations_are_labelled_by_physics(
 def test_octagonal_box_teacher_positive_and_near_miss():
     # The lid near-misses are shared with box1 (tested above); the octagon's
     # narrow lip is what could make a teacher's positive miss.
-    scenario = LoadScenario(filename=DIAGRAMS_DIR / "oct1.scenario.yaml")
+    scenario = LoadScenario(filename=scenario_file("oct1"))
     runner = EpisodeRunner(scenario, include_cameras=False, record_period=None)
     teacher = Teacher("quick", 4)
     positive = RecordDemonstration(runner, teacher, "oct1", "open", 1)

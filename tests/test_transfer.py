@@ -11,7 +11,7 @@ object (box2's map is box1's plus a perturbation); open goes s = 0 -> 1, close
 
 from __future__ import annotations
 
-import argparse
+import dataclasses as dc
 import json
 import math
 from pathlib import Path
@@ -19,28 +19,34 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_experiment_monitoring import _progress_demo
+from test_experiment_monitoring import progress_demo
 
-from lfd_drake.data.dataset import DemoSet
-from lfd_drake.experiments import add_experiment_parser
-from lfd_drake.experiments.monitoring import (
-    JobSpec,
+from lfd_drake.cli import build_parser
+from lfd_drake.cli.options import run_handler
+from lfd_drake.data.store import DemoSet
+from lfd_drake.experiments.monitoring import JobSpec, run_job
+from lfd_drake.experiments.runner import RESULTS_FILE
+from lfd_drake.experiments.settings import (
+    TESTS,
     MonitoringSettings,
-    load_tasks,
-    run_job,
-    split_indices,
-)
-from lfd_drake.experiments.transfer import (
-    RESULTS_FILE,
-    TransferJob,
+    TransferRun,
     TransferSettings,
+)
+from lfd_drake.experiments.tasks import load_tasks
+from lfd_drake.experiments.transfer import run_transfer
+from lfd_drake.experiments.transfer_jobs import (
+    TransferJob,
+    limited_indices,
     make_pairs,
-    run_transfer,
+    pretrain_source,
     run_transfer_job,
     target_split,
 )
+from lfd_drake.learning.pipeline_settings import split_indices
 from lfd_drake.learning.representation import ThesisModel, ThesisModelConfig
 from lfd_drake.learning.transfer import (
+    FINE_TUNE_LR_SCALE,
+    SIGNIFICANCE_TESTS,
     compare_accuracies,
     count_effects,
     limit_demos,
@@ -55,6 +61,15 @@ SETTINGS = {"epochs": EPOCHS, "eval_every": EVAL_EVERY, "hmm_restarts": 1}
 N_POS = 8
 N_NM = 4
 SETS = (("box1", "open"), ("box1", "close"), ("box2", "open"))
+
+
+def _transfer(data_dir: Path, setting: str, limits: str, **kw) -> dict:
+    """:func:`run_transfer` with the fields of its settings and run as keywords."""
+    names = {f.name for f in dc.fields(TransferSettings)}
+    settings = TransferSettings(**{k: v for k, v in kw.items() if k in names})
+    rest = {k: v for k, v in kw.items() if k not in names}
+    run = TransferRun(data=data_dir, setting=setting, limits=limits, **rest)
+    return run_transfer(settings, run)
 
 
 def make_dataset(directory: Path) -> Path:
@@ -79,7 +94,7 @@ def make_dataset(directory: Path) -> Path:
             if skill == "close":
                 s = 1.0 - s
             demos.append(
-                _progress_demo(
+                progress_demo(
                     rng, maps[obj], s, object=obj, skill=skill, mode="keyframe",
                     index=i, label=label, kind=kind,
                 )
@@ -128,6 +143,16 @@ def test_target_split_is_the_monitoring_split_with_nested_limits(tasks):
         assert two < three <= set(sp["train"])
     orders = {tuple(target_split(task, s)["order"]) for s in range(6)}
     assert len(orders) > 1
+
+
+def test_settings_defaults_are_those_of_the_learning_code():
+    # The settings module is cheap to import (the CLI builds its options from it),
+    # so it states these values itself; they must stay the learning code's.
+    assert TransferSettings().lr_scale == FINE_TUNE_LR_SCALE
+    assert sorted(TESTS) == sorted(SIGNIFICANCE_TESTS)
+    # One default number of epochs for every experiment: the thesis model's.
+    assert MonitoringSettings().epochs == ThesisModelConfig().epochs
+    assert TransferSettings().epochs == ThesisModelConfig().epochs
 
 
 def test_settings_are_the_monitoring_settings_plus_the_transfer_arms():
@@ -346,7 +371,7 @@ def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
 @pytest.fixture(scope="module")
 def run(data_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("transfer") / "out"
-    summaries = run_transfer(
+    summaries = _transfer(
         data_dir, "skill,object", "all,2", seeds=2, out=out, **SETTINGS
     )
     return out, summaries
@@ -432,8 +457,8 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
 def _write_rgb_sidecars(data_dir: Path) -> None:
     """A second feature domain of the same frames: 48-D features, a nonlinear and
     noisier function of the same progress (as stored in the PCAE features)."""
-    from lfd_drake.data.dataset import load_dataset
-    from lfd_drake.data.features import _write_sidecar, features_path, source_crc
+    from lfd_drake.data.features import features_path, source_crc, write_sidecar
+    from lfd_drake.data.load import load_dataset
 
     w = np.random.default_rng(11).normal(size=(128, 48)) / np.sqrt(128)
     by_set: dict[tuple, dict[int, dict]] = {}
@@ -450,14 +475,14 @@ def _write_rgb_sidecars(data_dir: Path) -> None:
     for key, demos in by_set.items():
         path = features_path(data_dir, key)
         path.parent.mkdir(exist_ok=True)
-        _write_sidecar(path, key, "_".join(key) + ".h5", demos)
+        write_sidecar(path, key, "_".join(key) + ".h5", demos)
 
 
 def test_domain_adaptation_runs_and_beats_untrained_encoder(tmp_path):
     data = make_dataset(tmp_path / "data")
     _write_rgb_sidecars(data)
     out = tmp_path / "out"
-    summ = run_transfer(
+    summ = _transfer(
         data, "domain", "all,2", seeds=1, out=out, sets="box1_open_keyframe",
         **SETTINGS,
     )["domain"]  # fmt: skip
@@ -483,7 +508,6 @@ def test_domain_adaptation_runs_and_beats_untrained_encoder(tmp_path):
 
 def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
     from lfd_drake.experiments.common import derived_seed
-    from lfd_drake.experiments.transfer import _limited_indices, _pretrain_source
     from lfd_drake.learning.domain import DomainAdaptedEncoder
     from lfd_drake.learning.goal_model import GoalHMM
 
@@ -504,7 +528,7 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
             for r in recs[variant].values()
         )
     st = TransferSettings(**SETTINGS)
-    source_model, source_hmm, _ = _pretrain_source(
+    source_model, source_hmm, _ = pretrain_source(
         src, seed, st.monitoring(), keep_hmm=True
     )
     split = target_split(tgt, seed)
@@ -521,7 +545,7 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
         assert s["n_states"] == source_hmm.n_states_
         # refit: a goal HMM fitted on the adapted latents of the limited target
         # training demos, with the other arms' HMM seed.
-        idx = _limited_indices(split, limit)
+        idx = limited_indices(split, limit)
         adapted = DomainAdaptedEncoder(
             source_model, epochs=EPOCHS, seed=derived_seed(seed, name, 2)
         ).fit(
@@ -541,9 +565,9 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
         assert r["threshold"] != s["threshold"]
     # A run of the other variant refuses the stored domain records.
     out = tmp_path / "out"
-    run_transfer(data, "domain", "2", seeds=1, out=out, sets=name, **SETTINGS)
+    _transfer(data, "domain", "2", seeds=1, out=out, sets=name, **SETTINGS)
     with pytest.raises(ValueError, match="other settings"):
-        run_transfer(
+        _transfer(
             data, "domain", "2", seeds=1, out=out, sets=name, domain_hmm="refit",
             **SETTINGS,
         )  # fmt: skip
@@ -554,8 +578,6 @@ def test_domain_hmm_source_reuses_and_refit_refits_on_adapted_latents(tmp_path):
 def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     tasks, data_dir, tmp_path
 ):
-    from lfd_drake.experiments.transfer import _limited_indices
-
     src, tgt = tasks["box1_open_keyframe"], tasks["box2_open_keyframe"]
     job = TransferJob("object", tgt.name, 0, src.name, (2,))
     recs = {}
@@ -571,7 +593,7 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     # ... and, for "target", a goal HMM on the 2 target demos' latents only.
     assert t["threshold"] != c["threshold"]
     split = target_split(tgt, 0)
-    idx = _limited_indices(split, 2)
+    idx = limited_indices(split, 2)
     assert len(idx) == 2 and t["n_target_train"] == 2 and t["n_train"] > 2
     st = TransferSettings(**SETTINGS, object_hmm="target")
     assert st.to_dict() == TransferSettings(**SETTINGS).to_dict()
@@ -581,12 +603,12 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     # "combined".
     out = tmp_path / "out"
     sets = f"{src.name},{tgt.name}"
-    run_transfer(
+    _transfer(
         data_dir, "object", "2", seeds=1, out=out, sets=sets,
         object_hmm="combined", **SETTINGS,
     )  # fmt: skip
     with pytest.raises(ValueError, match="other settings.*--object-hmm combined"):
-        run_transfer(data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS)
+        _transfer(data_dir, "object", "2", seeds=1, out=out, sets=sets, **SETTINGS)
     lines = (out / RESULTS_FILE).read_text().splitlines()
     old = []
     for line in lines:
@@ -594,7 +616,7 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
         rec.pop("object_settings", None)
         old.append(json.dumps(rec))
     (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
-    again = run_transfer(
+    again = _transfer(
         data_dir, "object", "2", seeds=1, out=out, sets=sets,
         object_hmm="combined", **SETTINGS,
     )  # fmt: skip
@@ -607,7 +629,7 @@ def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path
     out = tmp_path / "out"
     sets = "box1_open_keyframe,box1_close_keyframe"
     kw = dict(seeds=1, out=out, sets=sets, plots=False, **SETTINGS)
-    first = run_transfer(data_dir, "skill", "2", freeze_epochs=EPOCHS, **kw)
+    first = _transfer(data_dir, "skill", "2", freeze_epochs=EPOCHS, **kw)
     assert first["skill"]["skill_settings"] == {"freeze_epochs": EPOCHS}
     recs = [json.loads(line) for line in (out / RESULTS_FILE).read_text().splitlines()]
     skill = [r for r in recs if r["arm"] == "skill"]
@@ -616,20 +638,18 @@ def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path
     assert all("skill_settings" not in r for r in recs if r["arm"] == "scratch")
     # The thesis's procedure (the default) does not read them, and says which does.
     with pytest.raises(ValueError, match=f"other settings.*--freeze-epochs {EPOCHS}"):
-        run_transfer(data_dir, "skill", "2", **kw)
+        _transfer(data_dir, "skill", "2", **kw)
     # Records written before skill_settings existed froze nothing.
     old = []
     for r in recs:
         r.pop("skill_settings", None)
         old.append(json.dumps(r))
     (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
-    again = run_transfer(data_dir, "skill", "2", **kw)
+    again = _transfer(data_dir, "skill", "2", **kw)
     assert again["skill"]["run"]["computed"] == 0
     assert again["skill"]["skill_settings"] == {"freeze_epochs": 0}
     # The CLI option reaches the arm: it now refuses the thesis-procedure records.
-    parser = argparse.ArgumentParser()
-    add_experiment_parser(parser.add_subparsers(dest="cmd"))
-    args = parser.parse_args(
+    args = build_parser().parse_args(
         [
             "experiment", "transfer", "--setting", "skill", "--data", str(data_dir),
             "--out", str(out), "--sets", sets, "--limits", "2", "--seeds", "1",
@@ -638,14 +658,14 @@ def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path
         ]
     )  # fmt: skip
     with pytest.raises(ValueError, match="--freeze-epochs 0 reads them"):
-        args.func(args)
+        run_handler(args)
     # Records of other data name the fingerprints, not the (equal) settings.
     lines = (out / RESULTS_FILE).read_text().splitlines()
     rec = json.loads(lines[0])
     rec["data_fingerprint"] = "f" * 16
     (out / RESULTS_FILE).write_text("\n".join([json.dumps(rec), *lines[1:]]) + "\n")
     with pytest.raises(ValueError, match="other data .stored {'data': 'ffff") as err:
-        run_transfer(data_dir, "skill", "2", **kw)
+        _transfer(data_dir, "skill", "2", **kw)
     assert "still being recorded" in str(err.value)
     assert "'epochs'" not in str(err.value)
 
@@ -653,12 +673,12 @@ def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path
 def test_experiment_resumes_and_cli(run, data_dir, capsys):
     out, _ = run
     n_lines = len((out / RESULTS_FILE).read_text().splitlines())
-    again = run_transfer(data_dir, "object", "all,2", seeds=2, out=out, **SETTINGS)
+    again = _transfer(data_dir, "object", "all,2", seeds=2, out=out, **SETTINGS)
     assert again["object"]["run"]["computed"] == 0
     assert again["object"]["run"]["skipped"] == (2 + 2) * 2 * 2
     assert len((out / RESULTS_FILE).read_text().splitlines()) == n_lines
     # Summarising only runs nothing, even for records that are missing.
-    partial = run_transfer(
+    partial = _transfer(
         data_dir, "object", "all,2", seeds=3, out=out, summary_only=True, **SETTINGS
     )["object"]
     assert partial["run"]["computed"] == 0 and partial["run"]["summary_only"]
@@ -666,11 +686,9 @@ def test_experiment_resumes_and_cli(run, data_dir, capsys):
     assert partial["pairs"][0]["limits"]["2"]["with"]["n"] == 2
     assert len((out / RESULTS_FILE).read_text().splitlines()) == n_lines
     with pytest.raises(ValueError, match="other settings"):
-        run_transfer(data_dir, "object", "2", seeds=1, out=out, epochs=EPOCHS + 1)
+        _transfer(data_dir, "object", "2", seeds=1, out=out, epochs=EPOCHS + 1)
 
-    parser = argparse.ArgumentParser()
-    add_experiment_parser(parser.add_subparsers(dest="cmd"))
-    args = parser.parse_args(
+    args = build_parser().parse_args(
         [
             "experiment", "transfer", "--setting", "skill", "--data", str(data_dir),
             "--out", str(out), "--limits", "all,2", "--seeds", "2", "--epochs",
@@ -678,7 +696,7 @@ def test_experiment_resumes_and_cli(run, data_dir, capsys):
             "--json",
         ]
     )  # fmt: skip
-    assert args.func(args) == 0
+    assert run_handler(args) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["skill"]["run"]["computed"] == 0
     assert (
@@ -688,4 +706,4 @@ def test_experiment_resumes_and_cli(run, data_dir, capsys):
 
     # The domain setting needs target-domain features: none here.
     with pytest.raises(ValueError, match="no sets with rgb features"):
-        run_transfer(data_dir, "domain", "2", seeds=1, out=out, **SETTINGS)
+        _transfer(data_dir, "domain", "2", seeds=1, out=out, **SETTINGS)

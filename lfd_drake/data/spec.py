@@ -2,17 +2,27 @@
 
 Loaded with Drake's ``yaml_load_typed`` into :class:`DatasetSpec` (so this module
 does not use ``from __future__ import annotations``: the loader needs real types).
-``lfd-drake dataset build SPEC --out DIR`` records them (:func:`build_main`).
+What the recorder can record (its skills, its number of teacher styles) is passed in
+by the caller; ``lfd-drake dataset build SPEC --out DIR`` records a definition
+(:func:`lfd_drake.demos.build.BuildDataset`).
 """
 
 import dataclasses as dc
-import json
-import time
+from collections.abc import Sequence
 from pathlib import Path
 
-from lfd_drake import DIAGRAMS_DIR
-from lfd_drake.demos.recorder import MakeJobs, RecordJob, RecordSet
-from lfd_drake.fileio import atomic_write_text
+from pydrake.common.yaml import yaml_load_typed
+
+from lfd_drake.data.format import MODES, SKILLS
+from lfd_drake.resources import diagrams_dir
+
+__all__ = [
+    "DatasetSpec",
+    "ExtendsDefinition",
+    "LoadDatasetSpec",
+    "SetSpec",
+    "default_scenario",
+]
 
 
 @dc.dataclass
@@ -42,17 +52,24 @@ class DatasetSpec:
     sets: list[SetSpec] = dc.field(default_factory=list)
 
 
-def LoadDatasetSpec(filename: "str | Path") -> DatasetSpec:
+def LoadDatasetSpec(
+    filename: "str | Path",
+    *,
+    skills: Sequence[str] = SKILLS,
+    max_teachers: "int | None" = None,
+) -> DatasetSpec:
     """Loads and checks a dataset definition with Drake's ``yaml_load_typed``.
+
+    Args:
+        filename: the definition file.
+        skills: the skills a set may have (the recorder passes the ones it
+            records, see :func:`lfd_drake.demos.build.LoadRecordableSpec`).
+        max_teachers: the number of teacher styles a set may use at most (None:
+            no upper bound).
 
     Raises ValueError naming the file and the offending field.
     """
-    from pydrake.common.yaml import yaml_load_typed
-
-    from lfd_drake.data.dataset import MODES
-    from lfd_drake.demos.teachers import NEAR_MISS_KINDS, TEACHER_STYLES
-
-    skills = tuple(sorted(NEAR_MISS_KINDS))
+    skills = tuple(skills)
     path = Path(filename)
     if not path.exists():
         raise FileNotFoundError(f"{path}: dataset definition not found")
@@ -67,11 +84,9 @@ def LoadDatasetSpec(filename: "str | Path") -> DatasetSpec:
         where = f"{path}: sets[{i}]"
         if s.skill not in skills:
             raise ValueError(f"{where}.skill: '{s.skill}' is not one of {skills}")
-        if not 1 <= s.teachers <= len(TEACHER_STYLES):
-            raise ValueError(
-                f"{where}.teachers: must be in 1..{len(TEACHER_STYLES)}, "
-                f"got {s.teachers}"
-            )
+        if s.teachers < 1 or (max_teachers is not None and s.teachers > max_teachers):
+            bound = ">= 1" if max_teachers is None else f"in 1..{max_teachers}"
+            raise ValueError(f"{where}.teachers: must be {bound}, got {s.teachers}")
         if s.mode not in MODES:
             raise ValueError(f"{where}.mode: '{s.mode}' is not one of {MODES}")
         for name in ("positives", "near_misses", "cloud_points"):
@@ -79,7 +94,7 @@ def LoadDatasetSpec(filename: "str | Path") -> DatasetSpec:
                 raise ValueError(f"{where}.{name}: must be >= 0")
         if not s.rate > 0:
             raise ValueError(f"{where}.rate: must be > 0, got {s.rate}")
-        scenario = Path(s.scenario) if s.scenario else _default_scenario(s.object)
+        scenario = Path(s.scenario) if s.scenario else default_scenario(s.object)
         if not scenario.exists():
             raise ValueError(f"{where}: scenario file {scenario} not found")
         key = (s.object, s.skill, s.mode)
@@ -89,8 +104,9 @@ def LoadDatasetSpec(filename: "str | Path") -> DatasetSpec:
     return spec
 
 
-def _default_scenario(object_name: str) -> Path:
-    return DIAGRAMS_DIR / f"{object_name}.scenario.yaml"
+def default_scenario(object_name: str) -> Path:
+    """The scenario of a set that names none: ``diagrams/{object}.scenario.yaml``."""
+    return diagrams_dir() / f"{object_name}.scenario.yaml"
 
 
 def ExtendsDefinition(stored: DatasetSpec, spec: DatasetSpec) -> bool:
@@ -101,79 +117,3 @@ def ExtendsDefinition(stored: DatasetSpec, spec: DatasetSpec) -> bool:
     return stored.seed == spec.seed and all(
         new.get((s.object, s.skill, s.mode)) == s for s in stored.sets
     )
-
-
-def JobsFromSpec(
-    spec: DatasetSpec,
-    *,
-    replay_dir: str | None = None,
-    pcae_path: str | None = None,
-) -> list[RecordJob]:
-    """The recording jobs of every set of ``spec`` (see :func:`MakeJobs`)."""
-    jobs: list[RecordJob] = []
-    for s in spec.sets:
-        jobs += MakeJobs(
-            s.object,
-            s.skill,
-            s.mode,
-            s.positives,
-            s.near_misses,
-            s.teachers,
-            spec.seed,
-            scenario_file=s.scenario or None,
-            rate=s.rate,
-            cloud_points=s.cloud_points,
-            replay_dir=replay_dir,
-            pcae_path=pcae_path,
-        )
-    return jobs
-
-
-def build_main(args) -> int:
-    """``lfd-drake dataset build SPEC --out DIR [--workers J] [--backend B]
-    [--address A] [--replays]``."""
-    from lfd_drake.data.dataset import summarize
-    from lfd_drake.execution import backend_options
-
-    spec = LoadDatasetSpec(args.spec)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    # The definition travels with the data; a different one is not mixed in
-    # (one that only adds sets is: the old sets resume, the new ones are recorded).
-    stored = out / "dataset.yaml"
-    text = Path(args.spec).read_text()
-    if (
-        stored.exists()
-        and stored.read_text() != text
-        and not args.overwrite
-        and not ExtendsDefinition(LoadDatasetSpec(stored), spec)
-    ):
-        raise FileExistsError(
-            f"{stored} holds a different dataset definition than {args.spec}; "
-            "use another --out (or --overwrite to re-record)"
-        )
-    atomic_write_text(stored, text)
-    jobs = JobsFromSpec(
-        spec,
-        replay_dir=str(out / "replays") if args.replays else None,
-        pcae_path=args.pcae,
-    )
-    t = time.time()
-    opts = backend_options(args)
-    summary = RecordSet(
-        out,
-        jobs,
-        n_jobs=opts["workers"],
-        backend=opts["backend"],
-        address=opts["address"],
-        overwrite=args.overwrite,
-    )
-    summary["seconds"] = round(time.time() - t, 1)
-    summary["jobs"] = opts["workers"]
-    summary["backend"] = opts["backend"]
-    summary["sets"] = [
-        {"set": f"{r.object} {r.skill} {r.mode}", "counts": r.counts}
-        for r in summarize(out)
-    ]
-    print(json.dumps(summary, indent=2))
-    return 1 if summary["failed"] else 0

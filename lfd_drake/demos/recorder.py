@@ -6,7 +6,7 @@ runs simulated teachers (:mod:`lfd_drake.demos.teachers`) through the station wi
 perception chain in the loop (in parallel through :mod:`lfd_drake.execution`),
 samples what the robot perceives at the teacher's keyframes (keyframe mode) or at
 a fixed rate (continuous mode, default 10 Hz), labels each recording by physics and
-appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.data.dataset`).
+appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.data.store`).
 
 Re-running resumes: demonstrations already in the file are skipped (never
 overwritten unless ``--overwrite``). Demo indices are ``2 i`` for the i-th
@@ -23,7 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
-from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.data.format import RECORDING_LOCK, Demonstration
+from lfd_drake.data.store import DemoSet
+from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.demos.near_misses import NearMissKinds
+from lfd_drake.demos.styles import TEACHER_STYLES
+from lfd_drake.demos.teachers import RecordDemonstration, Teacher
+from lfd_drake.execution import Job, choose_backend, iter_jobs, worker_cache
+from lfd_drake.fileio import exclusive_lock
+from lfd_drake.perception.systems import LoadPcae
+from lfd_drake.resources import diagrams_dir
+from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
 #: Delay after a keyframe's waypoint at which perception is sampled [s] (the
 #: teacher dwells there in keyframe mode).
@@ -71,12 +81,12 @@ def MakeJobs(
 ) -> list[RecordJob]:
     """The jobs of one set: teacher ``i % teachers`` gives demo ``i``; near-miss
     kinds cycle through the skill's kinds."""
-    from lfd_drake.demos.teachers import TEACHER_STYLES, NearMissKinds
-
     styles = sorted(TEACHER_STYLES)
     if not 1 <= teachers <= len(styles):
         raise ValueError(f"--teachers must be in 1..{len(styles)}, got {teachers}")
-    scenario_file = scenario_file or str(DIAGRAMS_DIR / f"{object_name}.scenario.yaml")
+    scenario_file = scenario_file or str(
+        diagrams_dir() / f"{object_name}.scenario.yaml"
+    )
     kinds = sorted(NearMissKinds(object_name, skill))
     jobs = []
     for label, count in (("positive", positives), ("near_miss", near_misses)):
@@ -102,12 +112,8 @@ def MakeJobs(
     return jobs
 
 
-def _runner(job: RecordJob):
+def _runner(job: RecordJob) -> EpisodeRunner:
     """The job's episode runner, built once per worker process."""
-    from lfd_drake.demos.episode import EpisodeRunner
-    from lfd_drake.execution import worker_cache
-    from lfd_drake.perception.systems import LoadPcae
-    from lfd_drake.sim.scenario import LoadScenario
 
     def build():
         scenario = LoadScenario(
@@ -127,16 +133,9 @@ def _runner(job: RecordJob):
     return worker_cache((*key, job.pcae_path), build)
 
 
-def RecordOne(job: RecordJob):
-    """Simulates, perceives and labels one demonstration (re-drawn on mismatch).
-
-    Returns a :class:`lfd_drake.data.dataset.Demonstration`.
-    """
+def RecordOne(job: RecordJob) -> Demonstration:
+    """Simulates, perceives and labels one demonstration (re-drawn on mismatch)."""
     import torch
-
-    from lfd_drake.data.dataset import Demonstration
-    from lfd_drake.demos.teachers import RecordDemonstration, Teacher
-    from lfd_drake.sim.replay import DumpScenario
 
     torch.set_num_threads(1)
     runner = _runner(job)
@@ -227,9 +226,6 @@ def RecordSet(
     runs (a second one raises :class:`~lfd_drake.fileio.LockedError`; readers of
     the directory warn).
     """
-    from lfd_drake.data.dataset import RECORDING_LOCK
-    from lfd_drake.fileio import exclusive_lock
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     busy = f"{out_dir}: another recording is writing it"
@@ -249,9 +245,6 @@ def _record_set(
     progress: bool,
     batch: int,
 ) -> dict:
-    from lfd_drake.data.dataset import DemoSet
-    from lfd_drake.execution import Job, choose_backend, iter_jobs
-
     backend = choose_backend(backend, int(n_jobs), address)
     by_set: dict = {}
     for job in jobs:
@@ -299,43 +292,3 @@ def _record_set(
         for set_key in by_set:
             store(set_key)
     return summary
-
-
-def record_main(args) -> int:
-    from lfd_drake.execution import backend_options
-
-    modes = args.mode.split(",")
-    objects = args.object.split(",")
-    skills = args.skill.split(",")
-    jobs = []
-    for obj in objects:
-        for skill in skills:
-            for mode in modes:
-                jobs += MakeJobs(
-                    obj,
-                    skill,
-                    mode,
-                    args.positives,
-                    args.near_misses,
-                    args.teachers,
-                    args.seed,
-                    rate=args.rate,
-                    cloud_points=args.cloud_points,
-                    replay_dir=str(Path(args.out) / "replays")
-                    if args.replays
-                    else None,
-                    pcae_path=args.pcae,
-                )
-    t = time.time()
-    opts = backend_options(args)
-    summary = RecordSet(
-        args.out,
-        jobs,
-        n_jobs=opts["workers"],
-        backend=opts["backend"],
-        address=opts["address"],
-        overwrite=args.overwrite,
-    )
-    summary["seconds"] = round(time.time() - t, 1)
-    print(json.dumps(summary, indent=2))
-    return 1 if summary["failed"] else 0

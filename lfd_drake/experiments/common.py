@@ -2,11 +2,10 @@
 
 Drake-free and cheap to import (numpy only; matplotlib figures come in built).
 
-- **Seeds.** :func:`seed_stream` is the generator ``k`` of a (seed, task) pair (the
-  monitoring protocol's streams: 0 split, 1 near-misses, 2 model, 3 HMM, and the
-  transfer experiment's limit order); :func:`derived_seed` an integer seed drawn
-  from it; :func:`resolve_seeds` turns ``--seeds N --first-seed S`` (or a list)
-  into the sorted seeds.
+- **Seeds.** :func:`seed_stream` / :func:`derived_seed` (defined with the split in
+  :mod:`lfd_drake.learning.pipeline_settings`, available here too) and
+  :func:`resolve_seeds`, which turns ``--seeds N --first-seed S`` (or a list) into
+  the sorted seeds.
 - **Result files** (``OUT/results.jsonl``: one JSON object per line, appended and
   fsync-ed as each job ends, so a killed run loses at most the line being
   written): :func:`append_line`, :func:`parse_lines` (complete lines only; reports
@@ -24,7 +23,6 @@ import contextlib
 import json
 import math
 import os
-import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from lfd_drake.fileio import atomic_write_text, exclusive_lock, save_figure
+from lfd_drake.learning.pipeline_settings import derived_seed, seed_stream
 
 __all__ = [
     "append_line",
@@ -50,22 +49,6 @@ __all__ = [
 ]
 
 # --------------------------------------------------------------------------- seeds
-
-
-def _task_code(task: str) -> int:
-    return zlib.crc32(task.encode("utf-8"))
-
-
-def seed_stream(seed: int, task: str, k: int) -> np.random.Generator:
-    """Generator ``k`` of (seed, task), independent of every other (seed, task, k)."""
-    if seed < 0:
-        raise ValueError(f"seeds must be >= 0, got {seed}")
-    return np.random.default_rng([int(seed), _task_code(task), int(k)])
-
-
-def derived_seed(seed: int, task: str, k: int) -> int:
-    """An integer seed in [0, 2**30) drawn from :func:`seed_stream`."""
-    return int(seed_stream(seed, task, k).integers(1 << 30))
 
 
 def resolve_seeds(seeds: int | Sequence[int], first_seed: int = 0) -> list[int]:

@@ -13,19 +13,18 @@ from __future__ import annotations
 
 import inspect
 import os
-import pickle
 import warnings
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lfd_drake.fileio import atomic_open
-from lfd_drake.learning.representation import (
-    ThesisModel,
+from lfd_drake.fileio import load_tagged_pickle, save_tagged_pickle
+from lfd_drake.learning.representation import ThesisModel
+from lfd_drake.learning.thesis_network import (
     ThesisModelConfig,
-    as_demo_arrays,
+    as_feature_frames,
+    demo_features,
 )
 
 __all__ = [
@@ -39,28 +38,14 @@ __all__ = [
 METHODS = ("ours", "pca", "umap")
 
 
-def _demo_x(demo: Any) -> np.ndarray:
-    if isinstance(demo, np.ndarray):
-        x = np.asarray(demo, dtype=np.float64)
-        if x.ndim != 2:
-            raise ValueError(f"x must be 2-D (T, D); got shape {x.shape}")
-        return x
-    return as_demo_arrays(demo)[0]
-
-
 def _stack_frames(demos: Sequence[Any]) -> np.ndarray:
     if len(demos) == 0:
         raise ValueError("fit() needs at least one demonstration")
-    xs = [_demo_x(d) for d in demos]
+    xs = [demo_features(d) for d in demos]
     widths = {x.shape[1] for x in xs}
     if len(widths) != 1:
         raise ValueError(f"all demonstrations must have the same x width; got {widths}")
     return np.concatenate(xs, axis=0)
-
-
-def _atomic_pickle(obj: Any, path: Path) -> None:
-    with atomic_open(path) as f:
-        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class _FrameRepresentation:
@@ -96,11 +81,7 @@ class _FrameRepresentation:
         """Map perceptual features (T, D) to (T, n_components), float64."""
         if self.estimator_ is None:
             raise RuntimeError(f"{type(self).__name__} is not fitted; call fit()")
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != self.input_dim_:
-            raise ValueError(f"x must have shape (T, {self.input_dim_}); got {x.shape}")
+        x = as_feature_frames(x, self.input_dim_)
         if x.shape[0] == 0:
             return np.zeros((0, self.n_components_), dtype=np.float64)
         return np.asarray(self.estimator_.transform(x), dtype=np.float64)
@@ -109,27 +90,23 @@ class _FrameRepresentation:
     def n_components_(self) -> int:
         return int(self.n_components)  # type: ignore[attr-defined]
 
+    @property
+    def latent_dim(self) -> int:
+        """Width of :meth:`transform`'s output (``n_components``)."""
+        return self.n_components_
+
     def transform_demos(self, demos: Sequence[Any]) -> list[np.ndarray]:
         """``transform`` of each demo's x."""
-        return [self.transform(_demo_x(d)) for d in demos]
+        return [self.transform(demo_features(d)) for d in demos]
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Pickle the fitted representation atomically (temp file + os.replace)."""
-        _atomic_pickle({"kind": type(self).__name__, "model": self}, Path(path))
+        save_tagged_pickle(path, type(self).__name__, self)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Any:
         """Load a file written by :meth:`save` (pickle: only load trusted files)."""
-        path = Path(path)
-        with open(path, "rb") as f:
-            try:
-                obj = pickle.load(f)
-            except Exception as exc:  # noqa: BLE001 - unreadable / foreign file
-                raise ValueError(f"{path}: not a readable {cls.__name__} file") from exc
-        if not isinstance(obj, dict) or obj.get("kind") != cls.__name__:
-            kind = obj.get("kind") if isinstance(obj, dict) else type(obj).__name__
-            raise ValueError(f"{path}: holds {kind!r}, expected {cls.__name__!r}")
-        return obj["model"]
+        return load_tagged_pickle(path, cls.__name__)
 
 
 class PcaRepresentation(_FrameRepresentation):

@@ -247,10 +247,67 @@ def _output_times(
     return np.linspace(0.0, float(T), n), tau
 
 
+class _DmpBase:
+    """What both DMP kinds share: the settings, the phase bases, the parameter
+    access and the output times (``weights_``, ``tau_`` and ``dt_`` are set by the
+    subclasses' ``fit``)."""
+
+    weights_: np.ndarray
+    tau_: float
+    dt_: float
+
+    def __init__(
+        self,
+        n_bases: int,
+        alpha: float,
+        beta: float | None,
+        phase_at_end: float,
+        basis_overlap: float,
+        regression: Literal["lwr", "lstsq"],
+        substeps: int,
+    ) -> None:
+        self.n_bases = int(n_bases)
+        self.alpha = float(alpha)
+        self.beta = self.alpha / 4.0 if beta is None else float(beta)
+        self.phase_at_end = float(phase_at_end)
+        self.basis_overlap = float(basis_overlap)
+        self.regression = regression
+        self.substeps = int(substeps)
+        self.basis = _PhaseBasis(self.n_bases, self.phase_at_end, self.basis_overlap)
+
+    def get_params(self) -> np.ndarray:
+        """Copy of the weights, (n_bases, D)."""
+        return self.weights_.copy()
+
+    def _weights(self, weights: np.ndarray | None, n_dims: int) -> np.ndarray:
+        """``weights`` (default: the fitted ones) as (n_bases, n_dims)."""
+        W = self.weights_ if weights is None else np.asarray(weights, dtype=float)
+        return W.reshape(self.n_bases, n_dims)
+
+    def _stage_forcing(
+        self, rel: np.ndarray, frac: np.ndarray, tau: float, W: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``features(phase(t)) @ W`` (the forcing before any amplitude) at the
+        integrator's stage times ``rel[k] + frac * (rel[k + 1] - rel[k])`` of every
+        output interval k, and at the last output time: ``(F (n - 1, len(frac),
+        D), f_end (D,))``. The forcing depends on time only, so it is evaluated
+        once for the whole rollout."""
+        stage_t = rel[:-1, None] + np.diff(rel)[:, None] * frac[None, :]
+        all_t = np.append(stage_t.ravel(), rel[-1])
+        F_all = self.basis.features(self.basis.phase(all_t, tau)) @ W
+        return F_all[:-1].reshape(rel.size - 1, frac.size, W.shape[1]), F_all[-1]
+
+    def times(
+        self, dt: float | None = None, T: float | None = None, tau: float | None = None
+    ) -> np.ndarray:
+        """Relative sample times :meth:`rollout` uses for ``dt`` / ``T`` / ``tau``."""
+        return _output_times(None, dt, T, tau, self.tau_, self.dt_)[0]
+
+
 # --------------------------------------------------------------------------- position
 
 
-class Dmp:
+class Dmp(_DmpBase):
     """Discrete DMP for a 1-D or N-D trajectory (independent dimensions).
 
     Args:
@@ -282,16 +339,11 @@ class Dmp:
         regression: Literal["lwr", "lstsq"] = "lwr",
         substeps: int = 4,
     ) -> None:
-        self.n_bases = int(n_bases)
-        self.alpha = float(alpha)
-        self.beta = self.alpha / 4.0 if beta is None else float(beta)
-        self.phase_at_end = float(phase_at_end)
-        self.basis_overlap = float(basis_overlap)
+        super().__init__(
+            n_bases, alpha, beta, phase_at_end, basis_overlap, regression, substeps
+        )
         self.min_amplitude = float(min_amplitude)
         self.min_amplitude_ratio = float(min_amplitude_ratio)
-        self.regression = regression
-        self.substeps = int(substeps)
-        self.basis = _PhaseBasis(self.n_bases, self.phase_at_end, self.basis_overlap)
 
     # ------------------------------------------------------------------ fitting
     def fit(self, t: np.ndarray, y: np.ndarray) -> Dmp:
@@ -323,10 +375,6 @@ class Dmp:
         return self
 
     # ------------------------------------------------------------------ params
-    def get_params(self) -> np.ndarray:
-        """Copy of the weights, (n_bases, D)."""
-        return self.weights_.copy()
-
     def set_params(self, theta: np.ndarray) -> None:
         """Set the weights from an (n_bases, D) array."""
         theta = np.asarray(theta, dtype=float).reshape(self.weights_.shape)
@@ -375,19 +423,14 @@ class Dmp:
         D = self.n_dims_
         y0 = self.y0_ if y0 is None else np.asarray(y0, dtype=float).reshape(D)
         g = self.goal_ if goal is None else np.asarray(goal, dtype=float).reshape(D)
-        W = self.weights_ if weights is None else np.asarray(weights, dtype=float)
-        W = W.reshape(self.n_bases, D)
+        W = self._weights(weights, D)
         amp = self._amplitude(y0, g)
         a, b = self.alpha, self.beta
         n, m = rel.size, self.substeps
-        # The forcing depends on time only: evaluate it once at every RK4 stage time
-        # (m substeps per interval, stages at 0, h/2, h) for the execution's tau.
-        frac = np.arange(2 * m + 1) / (2 * m)
-        stage_t = rel[:-1, None] + np.diff(rel)[:, None] * frac[None, :]
-        all_t = np.append(stage_t.ravel(), rel[-1])
-        F_all = (self.basis.features(self.basis.phase(all_t, tau)) @ W) * amp
-        F = F_all[:-1].reshape(n - 1, 2 * m + 1, D)
-        f_end = F_all[-1]
+        # The forcing at every RK4 stage time (m substeps per interval, stages at
+        # 0, h/2, h) for the execution's tau.
+        F, f_end = self._stage_forcing(rel, np.arange(2 * m + 1) / (2 * m), tau, W)
+        F, f_end = F * amp, f_end * amp
 
         def zdot(y: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
             return (a * (b * (g - y) - z) + f) / tau
@@ -419,17 +462,11 @@ class Dmp:
             return Y[:, 0], Yd[:, 0], Ydd[:, 0]
         return Y, Yd, Ydd
 
-    def times(
-        self, dt: float | None = None, T: float | None = None, tau: float | None = None
-    ) -> np.ndarray:
-        """Relative sample times :meth:`rollout` uses for ``dt`` / ``T`` / ``tau``."""
-        return _output_times(None, dt, T, tau, self.tau_, self.dt_)[0]
-
 
 # ------------------------------------------------------------------------- orientation
 
 
-class QuaternionDmp:
+class QuaternionDmp(_DmpBase):
     """Orientation DMP of Ude et al. (2014) on unit quaternions (w, x, y, z).
 
     The forcing term lives in the 3-D tangent space (angular acceleration), is not
@@ -450,14 +487,9 @@ class QuaternionDmp:
         regression: Literal["lwr", "lstsq"] = "lwr",
         substeps: int = 10,
     ) -> None:
-        self.n_bases = int(n_bases)
-        self.alpha = float(alpha)
-        self.beta = self.alpha / 4.0 if beta is None else float(beta)
-        self.phase_at_end = float(phase_at_end)
-        self.basis_overlap = float(basis_overlap)
-        self.regression = regression
-        self.substeps = int(substeps)
-        self.basis = _PhaseBasis(self.n_bases, self.phase_at_end, self.basis_overlap)
+        super().__init__(
+            n_bases, alpha, beta, phase_at_end, basis_overlap, regression, substeps
+        )
 
     def fit(self, t: np.ndarray, q: np.ndarray) -> QuaternionDmp:
         """Imitate unit quaternions ``q`` (T, 4) sampled at ``t`` (T,)."""
@@ -480,10 +512,6 @@ class QuaternionDmp:
         self.tau_ = float(tau)
         self.dt_ = float(tau / (t.size - 1))
         return self
-
-    def get_params(self) -> np.ndarray:
-        """Copy of the weights, (n_bases, 3)."""
-        return self.weights_.copy()
 
     def set_params(self, theta: np.ndarray) -> None:
         """Set the weights from an (n_bases, 3) array."""
@@ -508,27 +536,13 @@ class QuaternionDmp:
         q = q / np.linalg.norm(q)
         g = self.goal_ if goal is None else np.asarray(goal, dtype=float)
         g = g / np.linalg.norm(g)
-        W = self.weights_ if weights is None else np.asarray(weights, dtype=float)
-        W = W.reshape(self.n_bases, 3)
+        W = self._weights(weights, 3)
         a, b = self.alpha, self.beta
-
-        n, m = rel.size, self.substeps
-        # Forcing at every Euler substep time (time-only dependence), computed once.
-        frac = np.arange(m) / m
-        sub_t = rel[:-1, None] + np.diff(rel)[:, None] * frac[None, :]
-        all_t = np.append(sub_t.ravel(), rel[-1])
-        F_all = self.basis.features(self.basis.phase(all_t, tau)) @ W
-        F = F_all[:-1].reshape(n - 1, m, 3)
-        f_end = F_all[-1]
-
+        m = self.substeps
+        # The forcing at every Euler substep time.
+        F, f_end = self._stage_forcing(rel, np.arange(m) / m, tau, W)
         Q, Om, Omd = _integrate_quaternion(q, g, F, f_end, rel, a, b, tau, m)
         return Q, Om, Omd
-
-    def times(
-        self, dt: float | None = None, T: float | None = None, tau: float | None = None
-    ) -> np.ndarray:
-        """Relative sample times :meth:`rollout` uses for ``dt`` / ``T`` / ``tau``."""
-        return _output_times(None, dt, T, tau, self.tau_, self.dt_)[0]
 
 
 def _integrate_quaternion(q, g, F, f_end, rel, a, b, tau, m):

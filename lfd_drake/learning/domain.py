@@ -6,7 +6,7 @@ unsegmented colour image) recorded for the same demonstrations, frame by frame:
 
 1. train a :class:`~lfd_drake.learning.representation.ThesisModel` on the source
    domain (as usual);
-2. initialise a new :class:`~lfd_drake.learning.representation.Encoder` at random,
+2. initialise a new :class:`~lfd_drake.learning.thesis_network.Encoder` at random,
    with the source encoder's hidden width and latent size but the target domain's
    input size;
 3. train it with a mean-square-error loss to map each target frame to the source
@@ -57,19 +57,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from lfd_drake.learning.representation import Encoder, ThesisModel, as_demo_arrays
+from lfd_drake.learning.representation import ThesisModel
+from lfd_drake.learning.thesis_network import (
+    Encoder,
+    as_feature_frames,
+    demo_features,
+    keep_best_state,
+)
 
 __all__ = ["DomainAdaptedEncoder", "paired_frames"]
-
-
-def _x_of(d: Any) -> np.ndarray:
-    if isinstance(d, np.ndarray):
-        x = np.asarray(d, dtype=np.float64)
-    else:
-        x = as_demo_arrays(d)[0]
-    if x.ndim != 2:
-        raise ValueError(f"features must be 2-D (T, D); got shape {x.shape}")
-    return x
 
 
 def paired_frames(
@@ -89,7 +85,7 @@ def paired_frames(
         raise ValueError("no paired demonstrations")
     xt, xs = [], []
     for i, (t, s) in enumerate(zip(target, source, strict=True)):
-        a, b = _x_of(t), _x_of(s)
+        a, b = demo_features(t), demo_features(s)
         if len(a) != len(b):
             raise ValueError(
                 f"demo {i}: {len(a)} target frames but {len(b)} source frames"
@@ -130,7 +126,6 @@ class DomainAdaptedEncoder:
         self.hidden = int(
             hidden if hidden is not None else source.config.encoder_hidden
         )
-        self.latent_dim = int(source.config.latent_dim)
         self.epochs = int(epochs)
         self.lr = float(lr)
         self.weight_decay = float(weight_decay)
@@ -143,6 +138,11 @@ class DomainAdaptedEncoder:
         self.history_: list[float] = []
         self.val_history_: list[tuple[int, float]] = []
         self.best_epoch_: int | None = None
+
+    @property
+    def latent_dim(self) -> int:
+        """Width of :meth:`transform`'s output: the source model's latent size."""
+        return int(self.source_.config.latent_dim)
 
     # ------------------------------------------------------------------ helpers
     def _new_encoder(self, input_dim: int) -> Encoder:
@@ -231,11 +231,9 @@ class DomainAdaptedEncoder:
                 if best is None or v <= best:
                     best, best_state = v, copy.deepcopy(enc.state_dict())
                     self.best_epoch_ = epoch
-        if best_state is not None:
-            enc.load_state_dict(best_state)
-        elif self.epochs > 0:
-            self.best_epoch_ = self.epochs - 1
-        enc.eval()
+        self.best_epoch_ = keep_best_state(
+            enc, best_state, self.epochs, self.best_epoch_
+        )
         self.encoder_ = enc
         return self
 
@@ -243,17 +241,13 @@ class DomainAdaptedEncoder:
     def transform(self, x: np.ndarray) -> np.ndarray:
         """Target-domain features (T, D_target) -> latents (T, latent_dim), float64."""
         enc = self._check_fitted()
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != self.input_dim_:
-            raise ValueError(f"x must have shape (T, {self.input_dim_}); got {x.shape}")
+        x = as_feature_frames(x, self.input_dim_)
         with torch.no_grad():
             return enc(self._std(x)).numpy().astype(np.float64)
 
     def transform_demos(self, demos: Sequence[Any]) -> list[np.ndarray]:
         """``transform`` of each demo ((x, a) pairs or bare x arrays)."""
-        return [self.transform(_x_of(d)) for d in demos]
+        return [self.transform(demo_features(d)) for d in demos]
 
     def latent_mse(self, target: Sequence[Any], source: Sequence[Any]) -> float:
         """Mean squared error between this encoder's latents of the target frames

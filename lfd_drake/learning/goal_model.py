@@ -21,11 +21,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import pickle
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,7 +31,7 @@ from hmmlearn.hmm import GaussianHMM
 from scipy.special import logsumexp
 from threadpoolctl import threadpool_limits
 
-from lfd_drake.fileio import atomic_open
+from lfd_drake.fileio import load_tagged_pickle, save_tagged_pickle
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -150,11 +148,6 @@ def _as_seq(z: Any, n_features: int | None = None) -> np.ndarray:
     if not np.all(np.isfinite(z)):
         raise ValueError("latent sequence contains non-finite values")
     return z
-
-
-def _atomic_pickle(obj: Any, path: Path) -> None:
-    with atomic_open(path) as f:
-        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class FlooredGaussianHMM(GaussianHMM):
@@ -491,20 +484,12 @@ class GoalHMM:
     def save(self, path: str | os.PathLike[str]) -> None:
         """Pickle atomically (temp file + os.replace)."""
         self._check()
-        _atomic_pickle({"kind": "GoalHMM", "model": self}, Path(path))
+        save_tagged_pickle(path, "GoalHMM", self)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> GoalHMM:
         """Load a file written by :meth:`save` (pickle: only load trusted files)."""
-        path = Path(path)
-        with open(path, "rb") as f:
-            try:
-                obj = pickle.load(f)
-            except Exception as exc:  # noqa: BLE001 - unreadable / foreign file
-                raise ValueError(f"{path}: not a readable GoalHMM file") from exc
-        if not isinstance(obj, dict) or obj.get("kind") != "GoalHMM":
-            raise ValueError(f"{path}: not a GoalHMM file")
-        return obj["model"]
+        return load_tagged_pickle(path, "GoalHMM")
 
 
 # --------------------------------------------------------------------------- filter

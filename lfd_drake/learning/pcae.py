@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from lfd_drake.fileio import atomic_open
+from lfd_drake.fileio import atomic_savez
 
 __all__ = [
     "DEFAULT_DECODER_HIDDEN",
@@ -184,11 +184,6 @@ class PointCloudAutoencoder(nn.Module):
 
 
 # ---------------------------------------------------------------------- weight files
-def _atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    with atomic_open(path) as f:
-        np.savez(f, **arrays)
-
-
 def read_header(path: str | os.PathLike) -> dict:
     """Reads a weight file's JSON header (raises ValueError naming the file)."""
     path = Path(path)
@@ -419,7 +414,7 @@ class PcaeFeatures:
         arrays = {f"w/{prefix}{k}": v.detach().cpu().numpy() for k, v in state.items()}
         arrays["header"] = np.array(json.dumps(self._header(kind), sort_keys=True))
         path = Path(path)
-        _atomic_savez(path, arrays)
+        atomic_savez(path, arrays)
         return path
 
     def load(self, path: str | os.PathLike, encoder_only: bool = False) -> PcaeFeatures:

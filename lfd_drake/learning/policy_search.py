@@ -44,6 +44,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lfd_drake.fileio import atomic_write_text
+
 __all__ = [
     "PI2ESCovConfig",
     "PI2ESCov",
@@ -51,6 +53,8 @@ __all__ = [
     "pibb_weights",
     "nearest_positive_definite",
     "covariances_from_samples",
+    "from_json",
+    "to_json",
 ]
 
 
@@ -168,25 +172,29 @@ def covariances_from_samples(
     return out
 
 
-def _to_json(obj: Any) -> Any:
+def to_json(obj: Any) -> Any:
+    """``obj`` (e.g. :meth:`PI2ESCov.state_dict`) as JSON-able values: arrays
+    as ``{"__ndarray__": list, "dtype": str}``, numpy scalars as Python ones;
+    :func:`from_json` inverts it."""
     if isinstance(obj, np.ndarray):
         return {"__ndarray__": obj.tolist(), "dtype": str(obj.dtype)}
     if isinstance(obj, dict):
-        return {k: _to_json(v) for k, v in obj.items()}
+        return {k: to_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_to_json(v) for v in obj]
+        return [to_json(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
 
 
-def _from_json(obj: Any) -> Any:
+def from_json(obj: Any) -> Any:
+    """The values :func:`to_json` encoded (its arrays with their dtypes)."""
     if isinstance(obj, dict):
         if "__ndarray__" in obj:
             return np.asarray(obj["__ndarray__"], dtype=obj["dtype"])
-        return {k: _from_json(v) for k, v in obj.items()}
+        return {k: from_json(v) for k, v in obj.items()}
     if isinstance(obj, list):
-        return [_from_json(v) for v in obj]
+        return [from_json(v) for v in obj]
     return obj
 
 
@@ -388,12 +396,12 @@ class PI2ESCov:
 
     def save(self, path: str | Path) -> None:
         """Write :meth:`state_dict` as JSON."""
-        Path(path).write_text(json.dumps(_to_json(self.state_dict())))
+        atomic_write_text(path, json.dumps(to_json(self.state_dict())))
 
     @classmethod
     def load(cls, path: str | Path) -> PI2ESCov:
         """Read a JSON file written by :meth:`save`."""
-        state = _from_json(json.loads(Path(path).read_text()))
+        state = from_json(json.loads(Path(path).read_text()))
         obj = cls(np.zeros((1, 1)), 1.0)
         obj.load_state_dict(state)
         return obj

@@ -29,9 +29,14 @@ Nothing here imports Drake.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only
+    from hmmlearn.base import BaseHMM
+
+    from lfd_drake.learning.protocols import HmmParameters
 
 __all__ = [
     "MrpValues",
@@ -197,7 +202,7 @@ class MrpValues:
         self.terminal_states_ = np.flatnonzero(r > 0)
         return self
 
-    def fit_hmm(self, hmm: Any, terminal_states: Sequence[int]) -> MrpValues:
+    def fit_hmm(self, hmm: HmmParameters, terminal_states: Sequence[int]) -> MrpValues:
         """:meth:`fit` with the ``transmat_`` and ``startprob_`` of a fitted HMM."""
         return self.fit(hmm.transmat_, hmm.startprob_, terminal_states)
 
@@ -218,7 +223,9 @@ def exact_mrp_values(
     return _min_max(V) if normalise else V
 
 
-def terminal_states_from_demos(hmm: Any, sequences: Sequence[np.ndarray]) -> np.ndarray:
+def terminal_states_from_demos(
+    hmm: BaseHMM, sequences: Sequence[np.ndarray]
+) -> np.ndarray:
     """Terminal ("final") states: the Viterbi state at the last frame of each demo."""
     finals = {int(hmm.predict(np.asarray(X))[-1]) for X in sequences}
     return np.array(sorted(finals), dtype=int)
@@ -227,7 +234,7 @@ def terminal_states_from_demos(hmm: Any, sequences: Sequence[np.ndarray]) -> np.
 # ----------------------------------------------------------------------------- beliefs
 
 
-def emission_log_likelihood(hmm: Any, X: np.ndarray) -> np.ndarray:
+def emission_log_likelihood(hmm: BaseHMM, X: np.ndarray) -> np.ndarray:
     """``log p(x_t | s_t = i)`` as a ``(T, S)`` array.
 
     For a ``GaussianHMM`` it is computed from the public ``means_`` / ``covars_``
@@ -292,7 +299,7 @@ class OnlineBeliefFilter:
         n_steps_: number of frames processed.
     """
 
-    def __init__(self, hmm: Any) -> None:
+    def __init__(self, hmm: BaseHMM) -> None:
         self.hmm = hmm
         self.reset()
 
@@ -320,7 +327,7 @@ class OnlineBeliefFilter:
 
 
 def forward_beliefs(
-    hmm: Any,
+    hmm: BaseHMM,
     X: np.ndarray,
     observed: np.ndarray | None = None,
     return_log_likelihood: bool = False,

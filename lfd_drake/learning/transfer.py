@@ -32,6 +32,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from lfd_drake.learning.representation import ThesisModel, ThesisModelConfig
+
 __all__ = [
     "EFFECTS",
     "FINE_TUNE_LR_SCALE",
@@ -63,19 +65,17 @@ T = TypeVar("T")
 
 
 def skill_transfer_model(
-    source: Any,
-    config: Any = None,
+    source: ThesisModel,
+    config: ThesisModelConfig | None = None,
     lr_scale: float = FINE_TUNE_LR_SCALE,
     freeze_epochs: int = 0,
-) -> Any:
+) -> ThesisModel:
     """A new :class:`ThesisModel` for the target skill with ``source``'s Encoder and
     Decoder copied, a fresh NSP, and ``config.lr * lr_scale`` as its learning rate
     (thesis 8.1). ``config`` (default: the source's) sets the target's mode, seed,
     epochs, ...; its latent and encoder / decoder sizes must match the source's.
     Call ``fit`` on the target demos to fine-tune; ``freeze_epochs`` holds the copied
     modules fixed for that many epochs of it first (0: the thesis's procedure)."""
-    from lfd_drake.learning.representation import ThesisModel
-
     if not isinstance(source, ThesisModel):
         raise TypeError(
             f"skill transfer needs a fitted ThesisModel source, got "

@@ -12,58 +12,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lfd_drake.perception.geometry import segmentation_iou
+from lfd_drake.perception.rig import StaticCameraRig
 
 if TYPE_CHECKING:
     from pydrake.math import RigidTransform
-
-
-class StaticCameraRig:
-    """A station built for rendering chosen configurations (no simulation): its
-    context, the plant and camera sub-contexts, the depth-noise system (None when
-    the scenario has none), and the object's segmenter, pose estimator, base body
-    and outcome joint. Shared by :class:`PerceptionProbe` and
-    :class:`lfd_drake.data.features.FrameRenderer`.
-    """
-
-    def __init__(self, station, scenario, object_name: str) -> None:
-        from lfd_drake.perception.systems import (
-            ObjectPoseEstimator,
-            ObjectSegmenter,
-            PoseConfigFor,
-            RobotLabels,
-            SegmentationConfigFor,
-        )
-        from lfd_drake.sim.station import GetPlant
-
-        self.scenario = scenario
-        self.object_name = object_name
-        self.station = station
-        self.context = station.CreateDefaultContext()
-        self.plant = GetPlant(station)
-        self.plant_context = station.GetMutableSubsystemContext(
-            self.plant, self.context
-        )
-        self.sensor = station.GetSubsystemByName("camera")
-        self.sensor_context = station.GetMutableSubsystemContext(
-            self.sensor, self.context
-        )
-        names = {s.get_name() for s in station.GetSystems()}
-        self.noise = (
-            station.GetSubsystemByName("camera.depth_noise")
-            if "camera.depth_noise" in names
-            else None
-        )
-        self.robot_labels = RobotLabels(station, scenario.robot.model_instance)
-        self.segmenter = ObjectSegmenter(
-            scenario.cameras["camera"],
-            self.robot_labels,
-            SegmentationConfigFor(scenario, object_name),
-        )
-        self.estimator = ObjectPoseEstimator(PoseConfigFor(scenario, object_name))
-        self.obj = next(o for o in scenario.objects if o.name == object_name)
-        instance = self.plant.GetModelInstanceByName(object_name)
-        self._base = self.plant.GetBodyByName(self.obj.base_body, instance)
-        self._hinge = self.plant.GetJointByName(self.obj.outcome_joint, instance)
 
 
 class PerceptionProbe(StaticCameraRig):
@@ -104,11 +56,11 @@ class PerceptionProbe(StaticCameraRig):
                 RollPitchYaw(0, 0, yaw),
                 [rng.uniform(*o.x_range), rng.uniform(*o.y_range), 0.0],
             )
-        self.plant.SetFreeBodyPose(self.plant_context, self._base, X_WO)
+        self.plant.SetFreeBodyPose(self.plant_context, self.object_base, X_WO)
         geom = GeometryOf(self.object_name)
         angle = rng.uniform(0, geom.max_opening) if lid_angle is None else lid_angle
         q = self.plant.GetPositions(self.plant_context).copy()
-        q[self._hinge.position_start()] = angle
+        q[self.object_joint.position_start()] = angle
         self.plant.SetPositions(self.plant_context, q)
         q_arm = None
         if arm_near_box:

@@ -25,6 +25,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, LeafSystem, Outpu
 from pydrake.systems.sensors import ImageRgba8U
 
 from lfd_drake.perception.descriptors import GASD_DIM, VFH_DIM, gasd, vfh
+from lfd_drake.perception.rgb_features import RgbCnnFeatures
 
 __all__ = ["AddFeatureSystem", "CloudDescriptor", "RgbFeatureExtractor"]
 
@@ -96,8 +97,6 @@ class RgbFeatureExtractor(LeafSystem):
     def __init__(self, width: int, height: int, extractor=None) -> None:
         super().__init__()
         if extractor is None:
-            from lfd_drake.perception.rgb_features import RgbCnnFeatures
-
             extractor = RgbCnnFeatures()
         self._extractor = extractor
         self._image_input = self.DeclareAbstractInputPort(

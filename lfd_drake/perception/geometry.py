@@ -41,7 +41,9 @@ __all__ = [
     "fit_plane_ransac",
     "footprint_height",
     "from_object_frame",
+    "inside_xy_hull",
     "make_quaternions_continuous",
+    "mask_window",
     "min_area_rectangle",
     "object_pose_from_points",
     "pick_object_cluster",
@@ -356,7 +358,19 @@ def pick_object_cluster(
     return clusters[k]
 
 
-def _inside_xy_hull(hull_points: np.ndarray, query: np.ndarray) -> np.ndarray:
+def mask_window(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
+    """The bounding box of a non-empty 2-D ``mask``, grown by ``pad`` pixels and
+    clipped to the image (slices for rows and columns)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    h, w = mask.shape
+    return (
+        slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+        slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
+    )
+
+
+def inside_xy_hull(hull_points: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Whether each ``query`` xy point lies in the convex hull of ``hull_points``.
 
     Uses the hull's facet inequalities (``Delaunay.find_simplex`` took ~300 ms a
@@ -418,7 +432,7 @@ def segment_object(
     members = {first}
     if merge_under and k > 1:
         centroids = np.array([c[:, :2].mean(axis=0) for c in clusters])
-        inside = _inside_xy_hull(chosen[:, :2], centroids)
+        inside = inside_xy_hull(chosen[:, :2], centroids)
         members |= set(np.flatnonzero(inside).tolist())
     mask = np.zeros(len(P), dtype=bool)
     mask[idx[np.isin(labels, sorted(members))]] = True

@@ -38,12 +38,13 @@ from pydrake.systems.framework import (
     ValueProducer,
 )
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
+from scipy import ndimage
 
-from lfd_drake import PACKAGE_DIR
 from lfd_drake.perception.geometry import (
-    _inside_xy_hull,
     euclidean_cluster_labels,
     footprint_height,
+    inside_xy_hull,
+    mask_window,
     min_area_rectangle,
     object_pose_from_points,
     pose_to_action,
@@ -51,9 +52,12 @@ from lfd_drake.perception.geometry import (
     to_object_frame,
     yaw_to_X_WO,
 )
+from lfd_drake.resources import weights_file
+from lfd_drake.sim.scripted import GeometryOf
+from lfd_drake.sim.station import GetPlant
 
 #: The PCAE encoder shipped with the package (see ``lfd-drake pretrain-pcae``).
-DEFAULT_PCAE_WEIGHTS = PACKAGE_DIR / "weights" / "pcae_encoder.npz"
+DEFAULT_PCAE_WEIGHTS = weights_file("pcae_encoder.npz")
 #: Sign reference for action quaternions: the hand pointing down in O.
 HAND_DOWN_Q = np.array([0.0, 1.0, 0.0, 0.0])
 
@@ -120,18 +124,6 @@ def _camera_rays(config: CameraConfig, stride: int) -> np.ndarray:
     x = (u - info.center_x()) / info.focal_x()
     y = (v - info.center_y()) / info.focal_y()
     return np.stack([x, y, np.ones_like(x)], axis=-1)
-
-
-def _window(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
-    """The bounding box of a non-empty 2-D ``mask``, grown by ``pad`` pixels and
-    clipped to the image."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    h, w = mask.shape
-    return (
-        slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
-        slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)),
-    )
 
 
 def _point_cloud(points: np.ndarray) -> PointCloud:
@@ -281,8 +273,6 @@ class ObjectSegmenter(LeafSystem):
         object, and lies within ``max_object_extent`` of the object's centre: the
         gap between the two is then the robot in front of the object.
         """
-        from scipy import ndimage
-
         c = self._config
         lo, hi = np.asarray(c.workspace_lower), np.asarray(c.workspace_upper)
         keep = np.all((lo <= p_W) & (p_W <= hi), axis=1)
@@ -305,7 +295,7 @@ class ObjectSegmenter(LeafSystem):
         main = int(near[np.argmax([len(members[i]) for i in near])])
         chosen = {main}
         main_xy = p_W[members[main], :2]
-        inside = _inside_xy_hull(main_xy[:: len(main_xy) // 3000 + 1], centroids)
+        inside = inside_xy_hull(main_xy[:: len(main_xy) // 3000 + 1], centroids)
         chosen |= set(np.flatnonzero(inside).tolist())
         if k > 1 and robot.any():
             # Pixel image of cluster ids (-1: none) over the sampled pixels.
@@ -319,12 +309,12 @@ class ObjectSegmenter(LeafSystem):
             # chosen clusters' bounding box for the pixels that touch them, all
             # clusters' for the pieces; each padded by 2 pixels so that inside
             # it they equal the dilations of the whole image.
-            win = _window(chosen_px, pad=2)
+            win = mask_window(chosen_px, pad=2)
             grown = np.zeros_like(chosen_px)
             grown[win] = ndimage.binary_dilation(chosen_px[win], iterations=2)
             arm, _ = ndimage.label(robot)
             touching = np.unique(arm[grown & (arm > 0)])
-            win = _window(ids >= 0, pad=2)
+            win = mask_window(ids >= 0, pad=2)
             region = chosen_px[win] | np.isin(arm[win], touching[touching > 0])
             region = ndimage.binary_dilation(region, iterations=2)
             centre = p_W[np.concatenate([members[i] for i in chosen]), :2].mean(axis=0)
@@ -561,6 +551,7 @@ class PointCloudEncoder(LeafSystem):
 
 def LoadPcae(path: str | Path | None = None):
     """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake)."""
+    # Here, not at the top: it imports torch, which only the features need.
     from lfd_drake.learning.pcae import PcaeFeatures
 
     path = Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS
@@ -573,8 +564,6 @@ def LoadPcae(path: str | Path | None = None):
 
 def RobotLabels(station, robot: str = "panda") -> list[int]:
     """Render labels of the robot's geometry (for the self-filter)."""
-    from lfd_drake.sim.station import GetPlant
-
     plant = GetPlant(station)
     scene_graph = station.GetSubsystemByName("scene_graph")
     context = scene_graph.CreateDefaultContext()
@@ -602,8 +591,6 @@ def SegmentationConfigFor(scenario, object_name: str) -> SegmentationConfig:
 
 def PoseConfigFor(scenario, object_name: str) -> PoseConfig:
     """Pose settings with the object's yaw prior and footprint."""
-    from lfd_drake.sim.scripted import GeometryOf
-
     obj = next(o for o in scenario.objects if o.name == object_name)
     try:
         geom = GeometryOf(object_name)

@@ -1,4 +1,4 @@
-"""Thin Drake systems around the learning code: goal monitor, reward, policies.
+"""Thin Drake systems around the learning code: the goal monitor and the reward.
 
 Behind the perception chain (:func:`lfd_drake.perception.systems.AddPerceptionChain`)
 :func:`AddGoalMonitor` wires::
@@ -7,11 +7,8 @@ Behind the perception chain (:func:`lfd_drake.perception.systems.AddPerceptionCh
     latent, latent_valid -> HmmMonitor -> log_likelihood, belief, success, ...
     latent, latent_valid -> HmmReward  -> reward, episode_return
 
-and the learned policies drive ``panda.X_WE_desired`` through
-:class:`DmpTrajectorySource` (a :class:`~lfd_drake.learning.dmp.PoseDmp` rollout)
-or :class:`KeyframeTrajectorySource` (the keyframe HMM and its splines), both
-:class:`~lfd_drake.sim.systems.PoseTrajectorySource` s whose path is rebuilt into the
-context per rollout, so one built diagram serves a whole policy search.
+(the learned policies that drive ``panda.X_WE_desired`` are in
+:mod:`lfd_drake.rl.trajectory_sources`).
 
 **Sampling.** The station's camera images are zero-order holds sampled at
 ``t_k = capture_offset + k * period``; the image seen at time ``t`` is the one
@@ -37,14 +34,9 @@ change.
 
 from __future__ import annotations
 
-import copy
-import dataclasses as dc
-from typing import Any, Literal
-
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
+from numpy.typing import ArrayLike
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
 from pydrake.systems.framework import (
     Context,
     DiagramBuilder,
@@ -54,44 +46,26 @@ from pydrake.systems.framework import (
     State,
     ValueProducer,
 )
-from pydrake.trajectories import PiecewisePose
 from scipy.special import logsumexp
 
 from lfd_drake.learning.goal_model import ForwardFilter, GoalHMM, MonitorResult
-from lfd_drake.sim.systems import MakePosePath, PoseTrajectorySource
+from lfd_drake.learning.protocols import HmmParameters, Representation, StateValues
 
 __all__ = [
     "DEFAULT_PERIOD",
     "SAMPLE_DELAY",
     "AddGoalMonitor",
-    "DmpTrajectorySource",
     "HmmMonitor",
     "HmmReward",
-    "KeyframeTrajectorySource",
     "LatentEncoder",
-    "ObjectFrameRollout",
 ]
 
 #: The camera period the monitors sample at by default [s] (10 fps).
 DEFAULT_PERIOD = 0.1
 #: Delay of the monitors' samples after each camera tick [s] (see module docs).
 SAMPLE_DELAY = 1e-4
-#: Sample step of the dense pose paths of the trajectory sources [s].
-DEFAULT_PATH_DT = 0.01
-
 
 # --------------------------------------------------------------------------- latents
-
-
-def _latent_dim(representation: Any, input_dim: int) -> int:
-    """The width of ``representation.transform``'s output."""
-    n = getattr(representation, "n_components_", None)
-    if n is not None:
-        return int(n)
-    config = getattr(representation, "config", None)
-    if config is not None and getattr(config, "latent_dim", None) is not None:
-        return int(config.latent_dim)
-    return int(np.asarray(representation.transform(np.zeros((1, input_dim)))).shape[1])
 
 
 class LatentEncoder(LeafSystem):
@@ -107,9 +81,11 @@ class LatentEncoder(LeafSystem):
         - latent
         - latent_valid
 
-    ``representation`` is anything with ``transform(x (T, D)) -> (T, d)``: the
-    thesis model (:class:`~lfd_drake.learning.representation.ThesisModel`) or a
-    baseline (:class:`~lfd_drake.learning.baselines.PcaRepresentation`,
+    ``representation`` is any
+    :class:`~lfd_drake.learning.protocols.Representation` (``transform(x (T, D))
+    -> (T, d)``, ``latent_dim`` d): the thesis model
+    (:class:`~lfd_drake.learning.representation.ThesisModel`) or a baseline
+    (:class:`~lfd_drake.learning.baselines.PcaRepresentation`,
     ``UmapRepresentation``). The encoding has no state: it is computed when an
     output is evaluated and cached on the two inputs, so the perception chain and
     the encoder run once per camera frame however often the outputs are read.
@@ -124,13 +100,12 @@ class LatentEncoder(LeafSystem):
             sampling is the monitor's).
         input_dim: the features' width (default: ``representation.input_dim_``,
             else 128, the PCAE code).
-        latent_dim: the latent width (default: from the representation's
-            ``n_components_`` / ``config.latent_dim``, else one probe transform).
+        latent_dim: the latent width (default: ``representation.latent_dim``).
     """
 
     def __init__(
         self,
-        representation: Any,
+        representation: Representation,
         period: float | None = None,
         *,
         input_dim: int | None = None,
@@ -142,10 +117,8 @@ class LatentEncoder(LeafSystem):
         if input_dim is None:
             input_dim = getattr(representation, "input_dim_", None) or 128
         self._input_dim = int(input_dim)
-        self._latent_dim = (
-            int(latent_dim)
-            if latent_dim is not None
-            else _latent_dim(representation, self._input_dim)
+        self._latent_dim = int(
+            representation.latent_dim if latent_dim is None else latent_dim
         )
         self._features_input = self.DeclareVectorInputPort("features", self._input_dim)
         self._observed_input = self.DeclareVectorInputPort("has_observation", 1)
@@ -216,7 +189,9 @@ class _ForwardFilterSystem(LeafSystem):
     :meth:`ForwardFilter.skip` (not observed) on them.
     """
 
-    def __init__(self, hmm_model: Any, period: float, offset: float) -> None:
+    def __init__(
+        self, hmm_model: GoalHMM | HmmParameters, period: float, offset: float
+    ) -> None:
         super().__init__()
         if period <= 0:
             raise ValueError(f"period must be > 0, got {period}")
@@ -470,7 +445,7 @@ class HmmMonitor(_ForwardFilterSystem):
         output.SetAtIndex(0, 1.0 if self.OnlineSuccess(context) else 0.0)
 
 
-def _values_of(mrp_values: Any) -> np.ndarray:
+def _values_of(mrp_values: StateValues | ArrayLike) -> np.ndarray:
     values = getattr(mrp_values, "values_", mrp_values)
     return np.asarray(values, dtype=np.float64).reshape(-1)
 
@@ -508,8 +483,8 @@ class HmmReward(_ForwardFilterSystem):
 
     def __init__(
         self,
-        goal_hmm: GoalHMM | Any,
-        mrp_values: Any,
+        goal_hmm: GoalHMM | HmmParameters,
+        mrp_values: StateValues | ArrayLike,
         period: float = DEFAULT_PERIOD,
         offset: float = SAMPLE_DELAY,
     ) -> None:
@@ -560,9 +535,9 @@ class HmmReward(_ForwardFilterSystem):
 def AddGoalMonitor(
     builder: DiagramBuilder,
     perception_ports: dict,
-    representation: Any,
+    representation: Representation,
     goal_hmm: GoalHMM,
-    mrp_values: Any = None,
+    mrp_values: StateValues | ArrayLike | None = None,
     period: float = DEFAULT_PERIOD,
     *,
     offset: float = SAMPLE_DELAY,
@@ -623,328 +598,3 @@ def AddGoalMonitor(
         out["reward"] = reward.GetOutputPort("reward")
         out["episode_return"] = reward.GetOutputPort("episode_return")
     return out
-
-
-# --------------------------------------------------------------------------- policies
-
-
-def _as_pose7(pose: Any) -> np.ndarray:
-    """A pose as ``[x, y, z, qw, qx, qy, qz]`` (from 7 numbers or a RigidTransform)."""
-    if isinstance(pose, RigidTransform):
-        return np.r_[pose.translation(), pose.rotation().ToQuaternion().wxyz()]
-    p = np.asarray(pose, dtype=np.float64).reshape(7)
-    return np.r_[p[:3], p[3:] / np.linalg.norm(p[3:])]
-
-
-def _to_rigid(pose7: np.ndarray) -> RigidTransform:
-    q = np.asarray(pose7[3:], dtype=np.float64)
-    return RigidTransform(Quaternion(q / np.linalg.norm(q)), pose7[:3])
-
-
-@dc.dataclass
-class ObjectFrameRollout:
-    """One rollout of a trajectory source, as kept in its context.
-
-    Attributes:
-        times: (n,) sample times [s] (from the source's ``start_time``).
-        poses_O: (n, 7) end-effector poses ``X_OE`` in the object frame.
-        X_WO: the object pose the path is mapped to the world with.
-        theta: the policy parameters the rollout used.
-        start_pose_O, goal_pose_O: the DMP's start and goal (DMP sources).
-        seed: the sampling seed (keyframe sources in ``"sample"`` mode).
-        keyframes: the generated ``KeyframeTrajectory`` (keyframe sources).
-    """
-
-    times: np.ndarray
-    poses_O: np.ndarray
-    X_WO: RigidTransform
-    theta: np.ndarray
-    start_pose_O: np.ndarray | None = None
-    goal_pose_O: np.ndarray | None = None
-    seed: int | None = None
-    keyframes: Any = None
-
-
-class _ObjectFramePathSource(PoseTrajectorySource):
-    """A PoseTrajectorySource whose path is a rollout in O mapped through X_WO.
-
-    The world path (``PoseTrajectorySource``'s abstract parameter) and the
-    rollout it came from (a second abstract parameter) live in the context.
-    """
-
-    def __init__(self, rollout: ObjectFrameRollout) -> None:
-        super().__init__(self._MakePath(rollout))
-        self._rollout_index = self.DeclareAbstractParameter(AbstractValue.Make(rollout))
-
-    @staticmethod
-    def _MakePath(rollout: ObjectFrameRollout) -> PiecewisePose:
-        X_WO = rollout.X_WO
-        return MakePosePath(
-            rollout.times, [X_WO @ _to_rigid(p) for p in rollout.poses_O]
-        )
-
-    def _SetRollout(self, context: Context, rollout: ObjectFrameRollout) -> None:
-        context.get_mutable_abstract_parameter(self._rollout_index).set_value(rollout)
-        self.SetTrajectory(context, self._MakePath(rollout))
-
-    def GetRollout(self, context: Context) -> ObjectFrameRollout:
-        """The rollout currently in ``context`` (this system's context)."""
-        return context.get_abstract_parameter(self._rollout_index).get_value()
-
-    def GetTrajectory(self, context: Context) -> PiecewisePose:
-        """The world-frame path currently in ``context``."""
-        return context.get_abstract_parameter(self._trajectory_index).get_value()
-
-    def GetObjectPose(self, context: Context) -> RigidTransform:
-        """The object pose ``X_WO`` the path is mapped with."""
-        return self.GetRollout(context).X_WO
-
-    def SetObjectPose(self, context: Context, X_WO: RigidTransform) -> None:
-        """Maps the current rollout through a new ``X_WO`` (no new rollout)."""
-        rollout = dc.replace(self.GetRollout(context), X_WO=RigidTransform(X_WO))
-        self._SetRollout(context, rollout)
-
-
-class DmpTrajectorySource(_ObjectFramePathSource):
-    """Desired end-effector pose from a :class:`~lfd_drake.learning.dmp.PoseDmp`.
-
-    .. pydrake_system::
-
-        name: DmpTrajectorySource
-        output_ports:
-        - X_WE_desired
-
-    The DMP (fitted on ``X_OE`` poses, the action frame) is rolled out over
-    ``duration`` seconds (``tau = duration``) every ``dt`` in the object frame;
-    the samples are mapped to the world, ``X_WE = X_WO @ X_OE(t)``, and joined by
-    :func:`~lfd_drake.sim.systems.MakePosePath` (cubic position, SLERP orientation),
-    so at the sample times the output is the rollout exactly. Before
-    ``start_time`` the first pose is held, after ``start_time + duration`` the
-    last.
-
-    Per rollout, through the context (abstract parameters, nothing is rebuilt):
-    :meth:`SetParameters` (new weights, start, goal and/or object pose: a new
-    rollout) and :meth:`SetObjectPose` (the same rollout mapped through a new
-    ``X_WO``). The constructor's arguments are the default context's.
-
-    Args:
-        pose_dmp: a fitted PoseDmp (not modified; rollouts pass the parameters).
-        X_WO: the object pose.
-        duration: movement duration [s].
-        start_pose_O, goal_pose_O: ``X_OE`` start / goal as 7 numbers (xyz +
-            wxyz) or RigidTransforms; default the DMP's demo start / goal.
-        dt: sample step of the path [s].
-        start_time: when the movement starts [s].
-    """
-
-    def __init__(
-        self,
-        pose_dmp: Any,
-        X_WO: RigidTransform,
-        duration: float,
-        start_pose_O: Any = None,
-        goal_pose_O: Any = None,
-        *,
-        dt: float = DEFAULT_PATH_DT,
-        start_time: float = 0.0,
-    ) -> None:
-        if duration <= 0:
-            raise ValueError(f"duration must be > 0, got {duration}")
-        self._dmp = pose_dmp
-        self._duration = float(duration)
-        self._dt = float(dt)
-        self._start_time = float(start_time)
-        start = _as_pose7(pose_dmp.start_ if start_pose_O is None else start_pose_O)
-        goal = _as_pose7(pose_dmp.goal_ if goal_pose_O is None else goal_pose_O)
-        super().__init__(
-            self._Rollout(pose_dmp.get_params(), start, goal, RigidTransform(X_WO))
-        )
-
-    def _Rollout(
-        self,
-        theta: np.ndarray,
-        start: np.ndarray,
-        goal: np.ndarray,
-        X_WO: RigidTransform,
-    ) -> ObjectFrameRollout:
-        theta = np.array(theta, dtype=np.float64).reshape(
-            self._dmp.n_bases, self._dmp.n_dims
-        )
-        poses, _, _ = self._dmp.rollout(
-            T=self._duration, dt=self._dt, start=start, goal=goal, params=theta
-        )
-        times = self._start_time + self._dmp.times(dt=self._dt, T=self._duration)
-        return ObjectFrameRollout(
-            times=times,
-            poses_O=np.asarray(poses, dtype=np.float64),
-            X_WO=X_WO,
-            theta=theta,
-            start_pose_O=start,
-            goal_pose_O=goal,
-        )
-
-    def SetParameters(
-        self,
-        context: Context,
-        theta: np.ndarray | None = None,
-        *,
-        start_pose_O: Any = None,
-        goal_pose_O: Any = None,
-        X_WO: RigidTransform | None = None,
-    ) -> ObjectFrameRollout:
-        """A new rollout into ``context``: DMP parameters ``theta`` (n_bases,
-        n_dims), start, goal and object pose; each ``None`` keeps the context's
-        current one. Returns the rollout."""
-        cur = self.GetRollout(context)
-        rollout = self._Rollout(
-            cur.theta if theta is None else theta,
-            cur.start_pose_O if start_pose_O is None else _as_pose7(start_pose_O),
-            cur.goal_pose_O if goal_pose_O is None else _as_pose7(goal_pose_O),
-            cur.X_WO if X_WO is None else RigidTransform(X_WO),
-        )
-        self._SetRollout(context, rollout)
-        return rollout
-
-    @staticmethod
-    def AddToBuilder(
-        builder: DiagramBuilder,
-        station,
-        pose_dmp: Any,
-        X_WO: RigidTransform,
-        duration: float,
-        start_pose_O: Any = None,
-        goal_pose_O: Any = None,
-        *,
-        robot: str = "panda",
-        **kwargs: Any,
-    ) -> DmpTrajectorySource:
-        """Adds the source and connects it to ``{robot}.X_WE_desired``."""
-        source = builder.AddNamedSystem(
-            f"{robot}.dmp_trajectory",
-            DmpTrajectorySource(
-                pose_dmp, X_WO, duration, start_pose_O, goal_pose_O, **kwargs
-            ),
-        )
-        builder.Connect(
-            source.get_output_port(), station.GetInputPort(f"{robot}.X_WE_desired")
-        )
-        return source
-
-
-class KeyframeTrajectorySource(_ObjectFramePathSource):
-    """Desired end-effector pose from the keyframe action model (thesis 3.4.1).
-
-    .. pydrake_system::
-
-        name: KeyframeTrajectorySource
-        output_ports:
-        - X_WE_desired
-
-    :meth:`KeyframeActionModel.generate` (the HMM's most likely state sequence
-    and emission means, or a seeded random one with emission samples) gives a
-    spline path of ``X_OE`` samples every ``dt``; they are mapped through
-    ``X_WO`` and joined as in :class:`DmpTrajectorySource`.
-
-    Per rollout through the context: :meth:`SetParameters` (new keyframe means
-    ``theta`` (n_states, 7), seed and/or object pose) and :meth:`SetObjectPose`.
-    The model is copied at construction; rollouts work on copies, so neither the
-    caller's model nor this system's changes.
-
-    Args:
-        keyframe_model: a fitted KeyframeActionModel.
-        X_WO: the object pose.
-        mode: ``"most_likely"`` or ``"sample"``.
-        seed: the sampling seed (``"sample"`` mode).
-        dt: sample step of the path [s].
-        time_scale: stretches the model's mean keyframe durations.
-        sample_emissions: in ``"sample"`` mode, draw each keyframe from its
-            emission (else the mean).
-        start_time: when the movement starts [s].
-    """
-
-    def __init__(
-        self,
-        keyframe_model: Any,
-        X_WO: RigidTransform,
-        mode: Literal["most_likely", "sample"] = "most_likely",
-        seed: int = 0,
-        *,
-        dt: float = DEFAULT_PATH_DT,
-        time_scale: float = 1.0,
-        sample_emissions: bool = True,
-        start_time: float = 0.0,
-    ) -> None:
-        if mode not in ("most_likely", "sample"):
-            raise ValueError(f"mode must be 'most_likely' or 'sample', got {mode!r}")
-        self._model = copy.deepcopy(keyframe_model)
-        self._mode = mode
-        self._dt = float(dt)
-        self._time_scale = float(time_scale)
-        self._sample_emissions = bool(sample_emissions)
-        self._start_time = float(start_time)
-        super().__init__(
-            self._Rollout(self._model.get_params(), int(seed), RigidTransform(X_WO))
-        )
-
-    def _Rollout(
-        self, theta: np.ndarray, seed: int, X_WO: RigidTransform
-    ) -> ObjectFrameRollout:
-        model = copy.deepcopy(self._model)
-        model.set_params(theta)
-        traj = model.generate(
-            method=self._mode,
-            dt=self._dt,
-            rng=np.random.default_rng(seed),
-            sample_emissions=self._sample_emissions,
-            time_scale=self._time_scale,
-        )
-        return ObjectFrameRollout(
-            times=self._start_time + np.asarray(traj.t, dtype=np.float64),
-            poses_O=np.asarray(traj.poses, dtype=np.float64),
-            X_WO=X_WO,
-            theta=model.get_params(),
-            seed=int(seed),
-            keyframes=traj,
-        )
-
-    def SetParameters(
-        self,
-        context: Context,
-        theta: np.ndarray | None = None,
-        *,
-        seed: int | None = None,
-        X_WO: RigidTransform | None = None,
-    ) -> ObjectFrameRollout:
-        """A new rollout into ``context``: keyframe means ``theta`` (n_states, 7),
-        seed and object pose; each ``None`` keeps the context's current one.
-        Returns the rollout."""
-        cur = self.GetRollout(context)
-        rollout = self._Rollout(
-            cur.theta if theta is None else theta,
-            cur.seed if seed is None else int(seed),
-            cur.X_WO if X_WO is None else RigidTransform(X_WO),
-        )
-        self._SetRollout(context, rollout)
-        return rollout
-
-    @staticmethod
-    def AddToBuilder(
-        builder: DiagramBuilder,
-        station,
-        keyframe_model: Any,
-        X_WO: RigidTransform,
-        mode: Literal["most_likely", "sample"] = "most_likely",
-        seed: int = 0,
-        *,
-        robot: str = "panda",
-        **kwargs: Any,
-    ) -> KeyframeTrajectorySource:
-        """Adds the source and connects it to ``{robot}.X_WE_desired``."""
-        source = builder.AddNamedSystem(
-            f"{robot}.keyframe_trajectory",
-            KeyframeTrajectorySource(keyframe_model, X_WO, mode, seed, **kwargs),
-        )
-        builder.Connect(
-            source.get_output_port(), station.GetInputPort(f"{robot}.X_WE_desired")
-        )
-        return source

@@ -24,6 +24,8 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import site
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -68,9 +70,6 @@ _LINK_COLORS = {
 
 def example_robot_data_panda_dir() -> Path:
     """The ``panda_description`` directory of the installed ``example-robot-data``."""
-    import site
-    import sys
-
     candidates = [Path(p) for p in site.getsitepackages()]
     candidates.append(Path(site.getusersitepackages()))
     candidates += [Path(p) for p in sys.path if p]

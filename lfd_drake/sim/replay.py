@@ -19,22 +19,31 @@ Typical use::
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import dataclasses as dc
-import io
 import json
+import re
+import time
 import zipfile
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.geometry import (
+    Meshcat,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Role,
+    StartMeshcat,
+)
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import Context, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from lfd_drake.fileio import atomic_write_bytes
+from lfd_drake.fileio import atomic_savez, atomic_write_bytes
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario, Scenario
+from lfd_drake.sim.station import ConfigurePackageMap
 
 #: Format version written into every trajectory file.
 TRAJECTORY_FORMAT = 1
@@ -81,16 +90,14 @@ class TrajectoryLog:
 
     def save(self, path: str | Path, *, overwrite: bool = False) -> Path:
         """Writes the ``.npz`` atomically; never replaces a file unless asked."""
-        buf = io.BytesIO()
-        np.savez_compressed(
-            buf,
-            format=np.array(TRAJECTORY_FORMAT),
-            times=self.times,
-            positions=self.positions,
-            scenario_yaml=np.array(self.scenario_yaml),
-            metadata=np.array(json.dumps(self.metadata)),
-        )
-        atomic_write_bytes(Path(path), buf.getvalue(), overwrite=overwrite)
+        arrays = {
+            "format": np.array(TRAJECTORY_FORMAT),
+            "times": self.times,
+            "positions": self.positions,
+            "scenario_yaml": np.array(self.scenario_yaml),
+            "metadata": np.array(json.dumps(self.metadata)),
+        }
+        atomic_savez(Path(path), arrays, compressed=True, overwrite=overwrite)
         return Path(path)
 
     @staticmethod
@@ -141,8 +148,6 @@ def _positions_of_state(scenario: Scenario, num_states: int) -> int:
 
 
 def _make_plant(scenario: Scenario, builder: DiagramBuilder | None = None):
-    from lfd_drake.sim.station import ConfigurePackageMap
-
     builder = builder or DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(
         builder, scenario.plant_config.time_step
@@ -223,8 +228,6 @@ def replay_main(args) -> int:
         return 0
     if not args.file:
         raise ValueError("replay: give a trajectory FILE or --list DIR")
-    from pydrake.geometry import StartMeshcat
-
     log = TrajectoryLog.load(args.file)
     meshcat = StartMeshcat()
     out = ReplayInMeshcat(log, meshcat, html_out=args.html, overwrite=args.overwrite)
@@ -236,8 +239,6 @@ def replay_main(args) -> int:
         with contextlib.suppress(EOFError):
             input("press Enter to quit ")
     elif wait > 0:
-        import time
-
         time.sleep(wait)
     return 0
 
@@ -248,9 +249,6 @@ def MeshcatHtmlPaths(html: str) -> set[str]:
     Meshcat embeds its commands as base64 msgpack ``data:`` URLs; this decodes them,
     for checking what a replay page contains without a browser.
     """
-    import base64
-    import re
-
     paths: set[str] = set()
     for chunk in re.findall(
         r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html

@@ -19,7 +19,7 @@ import dataclasses as dc
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 from pydrake.multibody.parsing import ModelDirective
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
@@ -74,7 +74,7 @@ class RobotConfig:
     initial_gripper_width: float = 0.0
     #: Triangles per visual mesh of the converted Panda, which the camera renders
     #: every frame (software rendering here: fewer is faster; 1000 moves the
-    #: PCAE features by what another depth-noise draw does, README "Speed").
+    #: PCAE features by what another depth-noise draw does, docs/performance.md).
     visual_max_faces: int = VISUAL_MAX_FACES
 
 
@@ -239,8 +239,6 @@ def LoadScenario(
 def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenario:
     """``path`` over ``defaults``, after its ``base`` chain (resolved, then
     cleared)."""
-    from pydrake.common.yaml import yaml_load
-
     if not path.exists():
         raise ScenarioError(f"{path}: scenario file not found")
     if path.resolve() in seen:

@@ -10,6 +10,7 @@ its ports as ``{instance}.{signal}``:
     input_ports:
     - panda.X_WE_desired
     - panda.gripper_width_desired
+    - panda.use_robot_state (optional)
     output_ports:
     - panda.state
     - panda.X_WE
@@ -29,7 +30,11 @@ its ports as ``{instance}.{signal}``:
 ``panda.X_WE_desired`` (``RigidTransform``) is the desired pose of the end-effector
 frame E (tool centre point between the finger pads, z along the fingers) in the world;
 differential IK integrates it into joint positions that an inverse-dynamics controller
-tracks. ``panda.gripper_width_desired`` is the finger opening [m].
+tracks. ``panda.gripper_width_desired`` is the finger opening [m]. These two are
+required: connect them or fix them in the context; one left unconnected fails at its
+first evaluation with a ``RuntimeError`` that names it (:class:`ExportedInput`).
+``panda.use_robot_state`` (``bool``) is optional: unconnected it is false, and
+differential IK integrates from its own state (:func:`ResetRobot` sets it).
 
 Per object the ground-truth ports (``{name}.lid_angle`` [rad] for a hinged lid,
 ``{name}.opening`` [m] for a drawer, see ``ObjectConfig.opening_signal``; and
@@ -79,7 +84,7 @@ from pydrake.systems.sensors import (
 )
 from pydrake.visualization import ApplyVisualizationConfig
 
-from lfd_drake import MODELS_DIR
+from lfd_drake.resources import models_dir
 from lfd_drake.sim.panda import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -98,7 +103,7 @@ def ConfigurePackageMap(parser: Parser, scenario: Scenario | None = None) -> Non
     visual meshes at ``scenario.robot.visual_max_faces``)."""
     pm = parser.package_map()
     if not pm.Contains("lfd_drake"):
-        pm.Add("lfd_drake", str(MODELS_DIR))
+        pm.Add("lfd_drake", str(models_dir()))
     if not pm.Contains(PANDA_PACKAGE):
         faces = (
             scenario.robot.visual_max_faces
@@ -261,13 +266,70 @@ class JointOpening(LeafSystem):
         output.SetAtIndex(0, self._state_input.Eval(context)[self._index])
 
 
+class ExportedInput(LeafSystem):
+    """Passes one of the station's exported inputs through to the system it feeds,
+    and names the exported port when it is left unconnected.
+
+    .. pydrake_system::
+
+        name: ExportedInput
+        input_ports:
+        - u
+        output_ports:
+        - y
+
+    Drake cannot give an exported input a default value, and an unconnected one
+    fails where it is first evaluated, deep inside the station (an internal
+    ``Multiplexer``, or an assertion in differential IK that ends the process).
+    This system is that first evaluation: its output raises ``RuntimeError``
+    naming ``name`` (e.g. ``panda.X_WE_desired``) and how to supply it.
+
+    Args:
+        name: the exported port's name.
+        model: an ``AbstractValue`` for an abstract port, or the size of a
+            vector port.
+    """
+
+    def __init__(self, name: str, model: AbstractValue | int) -> None:
+        super().__init__()
+        self._name = name
+        if isinstance(model, int):
+            self._u = self.DeclareVectorInputPort("u", model)
+            ticket = {self.input_port_ticket(self._u.get_index())}
+            self.DeclareVectorOutputPort(
+                "y", model, self._CalcVector, prerequisites_of_calc=ticket
+            )
+        else:
+            self._u = self.DeclareAbstractInputPort("u", model)
+            ticket = {self.input_port_ticket(self._u.get_index())}
+            self.DeclareAbstractOutputPort(
+                "y", model.Clone, self._CalcAbstract, prerequisites_of_calc=ticket
+            )
+
+    def _Eval(self, context: Context):
+        if not self._u.HasValue(context):
+            raise RuntimeError(
+                f"the station's input '{self._name}' is not connected: connect a "
+                f"source to station.GetInputPort('{self._name}') in the "
+                f"DiagramBuilder, or fix it with station.GetInputPort("
+                f"'{self._name}').FixValue(station_context, value)"
+            )
+        return self._u.Eval(context)
+
+    def _CalcVector(self, context: Context, output) -> None:
+        output.SetFromVector(self._Eval(context))
+
+    def _CalcAbstract(self, context: Context, output: AbstractValue) -> None:
+        output.set_value(self._Eval(context))
+
+
 def _add_renderer(scene_graph, name: str, renderer_class: str) -> None:
     if scene_graph.HasRenderer(name):
         return
     # Mesa's software rasteriser (llvmpipe, no GPU here) in the rendering thread:
-    # with its helper threads a rollout ran 25-35 % slower on 2 cores (README,
-    # "Speed"); parallelism comes from worker processes. The same images either
-    # way. Set LP_NUM_THREADS yourself to choose otherwise.
+    # with its helper threads a rollout ran 25-35 % slower on 2 cores
+    # (docs/performance.md); parallelism comes from worker processes. The same
+    # images either way. Set LP_NUM_THREADS yourself to choose otherwise.
     os.environ.setdefault("LP_NUM_THREADS", "0")
     if renderer_class not in ("", "RenderEngineVtk"):
         raise ScenarioError(
@@ -406,7 +468,7 @@ def _add_panda_controller(builder, plant, scenario: Scenario) -> dict:
         ),
     )
     # q_desired = [arm q from diff IK (7); width / 2; width / 2].
-    mux = builder.AddSystem(Multiplexer([nq, 1]))
+    mux = builder.AddNamedSystem(f"{robot.model_instance}.q_mux", Multiplexer([nq, 1]))
     select = np.zeros((9, nq + 1))
     select[:7, :7] = np.eye(7)
     select[7:, nq] = 0.5
@@ -435,10 +497,24 @@ def _add_panda_controller(builder, plant, scenario: Scenario) -> dict:
     )
     builder.Connect(plant.get_body_poses_output_port(), ee_pose.get_input_port())
     name = robot.model_instance
+    # The required inputs pass through ExportedInput, so that an unconnected one
+    # fails naming the exported port; use_robot_state is optional (false).
+    X_WE_desired = builder.AddNamedSystem(
+        f"{name}.X_WE_desired",
+        ExportedInput(f"{name}.X_WE_desired", AbstractValue.Make(RigidTransform())),
+    )
+    builder.Connect(
+        X_WE_desired.get_output_port(), diff_ik.GetInputPort("X_AE_desired")
+    )
+    width = builder.AddNamedSystem(
+        f"{name}.gripper_width_desired",
+        ExportedInput(f"{name}.gripper_width_desired", 1),
+    )
+    builder.Connect(width.get_output_port(), mux.get_input_port(1))
     return {
         "inputs": {
-            f"{name}.X_WE_desired": diff_ik.GetInputPort("X_AE_desired"),
-            f"{name}.gripper_width_desired": mux.get_input_port(1),
+            f"{name}.X_WE_desired": X_WE_desired.get_input_port(),
+            f"{name}.gripper_width_desired": width.get_input_port(),
             f"{name}.use_robot_state": diff_ik.GetInputPort("use_robot_state"),
         },
         "outputs": {

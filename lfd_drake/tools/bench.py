@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lfd_drake import DIAGRAMS_DIR
+from lfd_drake.resources import diagrams_dir, scenario_file
 from lfd_drake.sim.scenario import LoadScenario
 
 
@@ -232,7 +232,7 @@ def bench_main(args) -> int:
         results = bench_station(args.scenario, seconds=args.seconds, seed=args.seed)
     elif args.what == "perception":
         names = [n.strip() for n in args.objects.split(",") if n.strip()]
-        files = [DIAGRAMS_DIR / f"{n}.scenario.yaml" for n in names]
+        files = [diagrams_dir() / f"{n}.scenario.yaml" for n in names]
         missing = [str(f) for f in files if not f.exists()]
         if missing:
             raise SystemExit(f"--objects: no scenario file {', '.join(missing)}")
@@ -264,13 +264,12 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
     the loop). Returns them and a description of where they came from."""
     from pathlib import Path
 
-    from lfd_drake import REPO_DIR
-    from lfd_drake.rl import search as rl
+    from lfd_drake import rl
 
-    root = Path(data) if data is not None else REPO_DIR / "data" / "standard"
+    root = Path(data) if data is not None else Path("data") / "standard"
     path = root / f"{BENCH_DATA}.h5"
     if path.exists():
-        from lfd_drake.data.dataset import load_dataset
+        from lfd_drake.data.load import load_dataset
 
         found = load_dataset(
             root, "box1", "open", "continuous", "positive", clouds=False
@@ -284,10 +283,10 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
         ]
         where = f"{path}: first {n} positives"
         return pairs, rl.ActionDemosFromDataset(demos), where
-    from lfd_drake.demos.teachers import TEACHER_STYLES
+    from lfd_drake.demos.styles import TEACHER_STYLES
 
     scenario = LoadScenario(
-        filename=DIAGRAMS_DIR / "box1.scenario.yaml",
+        filename=scenario_file("box1"),
         data="cameras: {camera: {rgb: false}}",
     )
     recorded = rl.RecordActionDemos(
@@ -315,7 +314,7 @@ def MakeBenchRolloutSpec(
     seed: int = 0,
     scenario: str | Path | None = None,
 ) -> tuple[object, dict]:
-    """The :class:`~lfd_drake.rl.search.RolloutSpec` the rollout benchmark runs: box1
+    """The :class:`~lfd_drake.rl.rollout.RolloutSpec` the rollout benchmark runs: box1
     open, continuous, the goal model ``method`` trained for ``epochs`` on
     ``demos`` positives (:func:`_bench_positives`), a DMP (20 bases) fitted to
     their actions, lasting ``duration`` seconds (default: the demos' mean), in
@@ -324,7 +323,7 @@ def MakeBenchRolloutSpec(
     quality does not matter for speed; its architecture does."""
     import dataclasses as dc
 
-    from lfd_drake.rl import search as rl
+    from lfd_drake import rl
 
     pairs, action_demos, where = _bench_positives(data, demos, seed)
     rep, hmm, values, _ = rl.TrainGoalModel(
@@ -339,7 +338,7 @@ def MakeBenchRolloutSpec(
     model = rl.FitActionModel(action_demos, "continuous", "open")
     if duration is not None:
         model = dc.replace(model, duration=float(duration))
-    scenario = Path(scenario or DIAGRAMS_DIR / "box1.scenario.yaml")
+    scenario = Path(scenario or scenario_file("box1"))
     spec = rl.RolloutSpec.FromFile(
         scenario,
         "cameras: {camera: {rgb: false}}",
@@ -374,10 +373,10 @@ def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
     """One rollout in a worker (diagram built once per worker) and what it cost."""
     import resource
 
-    from lfd_drake.rl import search as rl
+    from lfd_drake import rl
 
     cpu = time.process_time()
-    res = rl._RolloutJob(spec, theta, rng_seed, keep_trajectory=False)
+    res = rl.RolloutJob(spec, theta, rng_seed, keep_trajectory=False)
     return {
         "sim_seconds": float(res.sim_seconds),
         "wall_seconds": float(res.wall_seconds),
@@ -399,20 +398,20 @@ def profile_rollout(spec, path: str | Path, *, seed: int = 0) -> dict:
     import io
     import pstats
 
+    from lfd_drake import rl
     from lfd_drake.execution import single_thread
     from lfd_drake.fileio import atomic_write_text
-    from lfd_drake.rl import search as rl
 
     path = Path(path)
     if path.exists():
         raise FileExistsError(f"{path}: exists; remove it or choose another --profile")
     theta = spec.action_model.initial_params()
     with single_thread():
-        rl._RolloutJob(spec, theta, [seed, 7, 0], keep_trajectory=False)
+        rl.RolloutJob(spec, theta, [seed, 7, 0], keep_trajectory=False)
         profiler = cProfile.Profile()
         cpu = time.process_time()
         profiler.enable()
-        res = rl._RolloutJob(spec, theta, [seed, 7, 1], keep_trajectory=False)
+        res = rl.RolloutJob(spec, theta, [seed, 7, 1], keep_trajectory=False)
         profiler.disable()
         cpu = time.process_time() - cpu
     figures = {
@@ -558,8 +557,8 @@ def bench_train(
     validation selection; then the goal HMM's fit (``hmm_restarts`` restarts)
     on the latents."""
     from lfd_drake.execution import single_thread
-    from lfd_drake.experiments.monitoring import (
-        MonitoringSettings,
+    from lfd_drake.learning.pipeline import (
+        GoalModelSettings,
         new_goal_hmm,
         new_representation,
     )
@@ -567,7 +566,7 @@ def bench_train(
     t = time.perf_counter()
     pairs, _, where = _bench_positives(data, demos, seed)
     prepare = time.perf_counter() - t
-    settings = MonitoringSettings(epochs=epochs, eval_every=epochs)
+    settings = GoalModelSettings(epochs=epochs, eval_every=epochs)
     with single_thread():
         rep = new_representation("ours", "continuous", seed, settings)
         t, c = time.perf_counter(), time.process_time()

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lfd_drake import DIAGRAMS_DIR
 from lfd_drake.fileio import save_figure
+from lfd_drake.resources import diagrams_dir
 
 
 def RenderObjectClouds(
@@ -131,7 +131,7 @@ def BuildCorpus(
     parts, kinds, angles = [], [], []
     for i, name in enumerate(objects):
         r = RenderObjectClouds(
-            DIAGRAMS_DIR / f"{name}.scenario.yaml",
+            diagrams_dir() / f"{name}.scenario.yaml",
             name,
             n_per_object,
             seed + 1000 * i,

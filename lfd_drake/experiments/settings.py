@@ -1,0 +1,419 @@
+"""The experiments' settings, each declared once as a dataclass field.
+
+Two kinds per experiment:
+
+- **Settings** (:class:`MonitoringSettings`, :class:`TransferSettings`,
+  :class:`RlSettings`): everything a result depends on. They are stored with each
+  record (``to_dict``, or ``dataclasses.asdict`` for RL) and a re-run reuses a
+  record only if they match.
+- **Runs** (:class:`MonitoringRun`, :class:`TransferRun`, :class:`RlRun`): what to
+  run and where (data, output directory, methods, seeds, workers, figures); not
+  stored, results do not depend on them.
+
+The command line's options are derived from the fields
+(:func:`lfd_drake.cli.options.add_options`): a field with a ``help`` in its
+``metadata`` is an option ``--field-name`` (or ``metadata["flag"]``), with its
+default, type, ``choices`` and ``metavar``; a ``bool`` field is a switch (a
+``--no-...`` flag turns a ``True`` default off). Cheap to import (no torch, no
+Drake): the CLI imports it to build its parser.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from collections.abc import Sequence
+from typing import Any
+
+from lfd_drake.execution import choose_backend
+from lfd_drake.learning.pipeline_settings import (
+    DEFAULT_METHODS,
+    SPLIT_FRACTIONS,
+    GoalModelSettings,
+)
+from lfd_drake.resources import diagrams_dir
+
+__all__ = [
+    "DOMAIN_FEATURES",
+    "DOMAIN_HMMS",
+    "DOMAIN_VERSION",
+    "FEATURES",
+    "MODES",
+    "MonitoringRun",
+    "MonitoringSettings",
+    "OBJECT_HMMS",
+    "RlRun",
+    "RlSettings",
+    "SOURCE_FEATURES",
+    "ScenarioRun",
+    "TransferRun",
+    "TransferSettings",
+]
+
+#: Demonstration modes (the columns of Table 6.1).
+MODES: tuple[str, ...] = ("keyframe", "continuous")
+#: Perceptual features an experiment can learn from (thesis 6.2).
+FEATURES: tuple[str, ...] = ("pcae", "vfh", "gasd", "rgb")
+#: Features of the transfer experiments' source domain (and of the skill / object
+#: settings).
+SOURCE_FEATURES = "pcae"
+#: Default target domain of the domain setting (thesis 8.3: CNN features of the
+#: unsegmented colour image).
+DOMAIN_FEATURES = "rgb"
+#: Version of the monitoring record layout in results.jsonl.
+MONITORING_RECORD_VERSION = 1
+#: Version of the transfer record layout in results.jsonl.
+TRANSFER_RECORD_VERSION = 1
+#: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
+#: adapted latents of the limited target-domain training demos.
+DOMAIN_HMMS: tuple[str, ...] = ("source", "refit")
+#: Goal HMM of the object arm: fitted on the limited target demos' latents
+#: (``target``, the default) or on the union's (``combined``).
+OBJECT_HMMS: tuple[str, ...] = ("combined", "target")
+#: Version of the domain adaptation (stored in domain records' ``domain_settings``;
+#: a re-run refuses records of another version). 1: target std floored at 1e-8 x
+#: max, weight decay 1e-5 (records of that code lack ``domain_settings``); 2: std
+#: floored at its median, weight decay 1e-2 (DomainAdaptedEncoder's defaults).
+DOMAIN_VERSION = 2
+#: Significance tests of the transfer effects
+#: (:data:`lfd_drake.learning.transfer.SIGNIFICANCE_TESTS`).
+TESTS: tuple[str, ...] = ("mannwhitney", "paired", "welch")
+
+
+def _opt(default: Any, help: str, **metadata: Any) -> Any:
+    """A dataclass field that is also a command-line option (see the module
+    docstring); ``default=dc.MISSING`` makes it a required option."""
+    if default is dc.MISSING:
+        return dc.field(metadata={"help": help, **metadata})
+    return dc.field(default=default, metadata={"help": help, **metadata})
+
+
+# --------------------------------------------------------------------------- settings
+
+
+@dc.dataclass(frozen=True)
+class MonitoringSettings(GoalModelSettings):
+    """Settings every monitoring result depends on (stored with each record; a
+    re-run reuses a record only if they match): the goal-model training options
+    and ``only_agreeing``."""
+
+    #: Drop demos whose physics outcome disagreed with their label.
+    only_agreeing: bool = _opt(
+        False, "drop demos whose physics outcome disagreed with their label"
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dc.asdict(self)
+        d["split"] = list(SPLIT_FRACTIONS)
+        d["record_version"] = MONITORING_RECORD_VERSION
+        return d
+
+
+@dc.dataclass(frozen=True)
+class TransferSettings(MonitoringSettings):
+    """Settings every transfer result depends on (stored with each record; a re-run
+    reuses a record only if they match): the monitoring experiment's (training
+    epochs, validation period, latent size, HMM restarts, ...) and the transfer
+    arms'."""
+
+    #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2,
+    #: ``lfd_drake.learning.transfer.FINE_TUNE_LR_SCALE``).
+    lr_scale: float = _opt(0.2, "fine-tuning learning rate factor of skill transfer")
+    #: Goal HMM of the domain arm (one of :data:`DOMAIN_HMMS`). Not in
+    #: :meth:`to_dict` (so the other arms' records stay valid); stored in the
+    #: domain records' ``domain_settings`` instead.
+    domain_hmm: str = _opt(
+        "source",
+        "goal HMM of --setting domain: the source model's, unchanged (source), or "
+        "one refit on the adapted latents of the limited target training demos "
+        "(refit)",
+        choices=DOMAIN_HMMS,
+    )
+    #: Goal HMM of the object arm (one of :data:`OBJECT_HMMS`). Not in
+    #: :meth:`to_dict` either; stored in the object records' ``object_settings``
+    #: (records without it are ``combined``, the default before ``target``).
+    object_hmm: str = _opt(
+        "target",
+        "goal HMM of --setting object: fitted on the limited target demos' latents "
+        "(target), or on those of the source + limited target demos the model "
+        "trains on (combined)",
+        choices=OBJECT_HMMS,
+    )
+    #: Epochs the skill arm holds the copied Encoder / Decoder fixed before
+    #: fine-tuning them (0: the thesis's procedure). Not in :meth:`to_dict`;
+    #: stored in the skill records' ``skill_settings`` (records without it: 0).
+    freeze_epochs: int = _opt(
+        0,
+        "--setting skill: hold the copied Encoder and Decoder fixed for the first K "
+        "epochs (only the fresh NSP learns), then fine-tune all modules; K >= "
+        "--epochs never changes them (0: the thesis's procedure)",
+        metavar="K",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.lr_scale > 0:
+            raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
+        if int(self.freeze_epochs) != self.freeze_epochs or self.freeze_epochs < 0:
+            raise ValueError(
+                f"freeze_epochs must be a non-negative integer, got "
+                f"{self.freeze_epochs}"
+            )
+        if self.object_hmm not in OBJECT_HMMS:
+            raise ValueError(
+                f"object_hmm must be one of {OBJECT_HMMS}, got {self.object_hmm!r}"
+            )
+        if self.domain_hmm not in DOMAIN_HMMS:
+            raise ValueError(
+                f"domain_hmm must be one of {DOMAIN_HMMS}, got {self.domain_hmm!r}"
+            )
+
+    def monitoring(self) -> MonitoringSettings:
+        """The monitoring experiment's settings with the same values."""
+        return MonitoringSettings(
+            **{f.name: getattr(self, f.name) for f in dc.fields(MonitoringSettings)}
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {**self.monitoring().to_dict(), "lr_scale": self.lr_scale}
+        d["record_version"] = TRANSFER_RECORD_VERSION
+        return d
+
+    def domain_dict(self) -> dict[str, Any]:
+        """The domain arm's own settings (its records' ``domain_settings``)."""
+        return {"hmm": self.domain_hmm, "version": DOMAIN_VERSION}
+
+    def refits_goal_hmm(self, arm: str) -> bool:
+        """Whether ``arm``'s goal HMM (and threshold) is fitted on the limited
+        target demos' latents: ``domain`` with ``domain_hmm="refit"``, ``object``
+        with ``object_hmm="target"``."""
+        return (arm == "domain" and self.domain_hmm == "refit") or (
+            arm == "object" and self.object_hmm == "target"
+        )
+
+    def object_dict(self) -> dict[str, Any]:
+        """The object arm's own settings (its records' ``object_settings``)."""
+        return {"hmm": self.object_hmm}
+
+    def skill_dict(self) -> dict[str, Any]:
+        """The skill arm's own settings (its records' ``skill_settings``)."""
+        return {"freeze_epochs": int(self.freeze_epochs)}
+
+
+@dc.dataclass(frozen=True)
+class RlSettings:
+    """Everything an RL run depends on (stored with each result)."""
+
+    object: str = _opt("box1", "object (its diagrams/NAME.scenario.yaml)")
+    skill: str = _opt("open", "skill", choices=("open", "close"))
+    mode: str = _opt("continuous", "demo mode", choices=("continuous", "keyframe"))
+    scenario_file: str = _opt(
+        "", "scenario file (default: object's)", flag="--scenario"
+    )
+    #: Positives recorded when no dataset is given (teacher i % teachers).
+    positives: int = _opt(8, "positives to record")
+    teachers: int = 3
+    record_seed: int = 0
+    #: Demonstrations of the imperfect teacher (the action model's data).
+    imperfect_demos: int = _opt(5, "demonstrations of the imperfect teacher")
+    #: The teacher style the imperfect teacher is made from ("": "quick" for
+    #: continuous demos, short rollouts; "careful" for keyframe demos, whose
+    #: rollouts are cheap and whose reward needs more than quick's 4 keyframes).
+    imperfect_base: str = ""
+    #: Representation / goal model (monitoring experiment's settings).
+    epochs: int = _opt(400, "epochs of ours")
+    eval_every: int = 50
+    latent_dim: int = 8
+    hmm_restarts: int = 3
+    #: Action model: DMP bases (None: 20 open / 10 close).
+    n_bases: int | None = None
+    #: Policy search (lfd_drake.rl.search.RlConfig).
+    n_episodes: int = _opt(5, "policy search episodes", flag="--episodes")
+    n_rollouts: int = _opt(6, "rollouts per episode", flag="--rollouts")
+    n_elites: int = 5
+    n_greedy: int = _opt(1, "greedy executions per checkpoint", flag="--greedy")
+    #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
+    #: x 1.41) because a handful of demos of one teacher vary little.
+    exploration_scale: float = _opt(2.0, "factor of the initial exploration")
+    #: Keyframe mode's return (``lfd_drake.rl.search.KEYFRAME_RETURNS``): the sum of the
+    #: keyframes' POMRP rewards (the thesis), their mean, or the last one.
+    keyframe_return: str = _opt(
+        "sum",
+        "keyframe mode's return from the keyframes' rewards",
+        choices=("sum", "mean", "last"),
+    )
+    save_rollouts: bool = _opt(False, "replay every rollout")
+    html: bool = _opt(True, "no HTML replays", flag="--no-html")
+
+    def __post_init__(self) -> None:
+        if self.skill not in ("open", "close"):
+            raise ValueError(f"skill must be 'open' or 'close', got {self.skill!r}")
+        if self.mode not in ("continuous", "keyframe"):
+            raise ValueError(f"mode must be continuous or keyframe, got {self.mode!r}")
+        if not self.imperfect_base:
+            base = "quick" if self.mode == "continuous" else "careful"
+            object.__setattr__(self, "imperfect_base", base)
+        if not self.scenario_file:
+            object.__setattr__(
+                self,
+                "scenario_file",
+                str(diagrams_dir() / f"{self.object}.scenario.yaml"),
+            )
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> RlSettings:
+        """A small version (``--quick``): 3 + 3 demos, 40 epochs, 3 episodes x 5."""
+        base: dict[str, Any] = {
+            "positives": 3,
+            "imperfect_demos": 3,
+            "epochs": 40,
+            "eval_every": 20,
+            "hmm_restarts": 1,
+            "n_episodes": 3,
+            "n_rollouts": 5,
+            "n_elites": 3,
+        }
+        base.update(overrides)
+        return cls(**base)
+
+    @property
+    def task(self) -> str:
+        return f"{self.object}_{self.skill}_{self.mode}"
+
+    def goal_model(self) -> GoalModelSettings:
+        """The goal-model training options of this run."""
+        return GoalModelSettings(
+            epochs=self.epochs,
+            eval_every=self.eval_every,
+            latent_dim=self.latent_dim,
+            hmm_restarts=self.hmm_restarts,
+        )
+
+
+# --------------------------------------------------------------------------- runs
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class Execution:
+    """Where jobs run (:func:`lfd_drake.execution.run_jobs`); results do not
+    depend on it."""
+
+    workers: int = _opt(
+        1, "parallel worker processes", flag=("--workers", "--jobs"), metavar="N"
+    )
+    backend: str | None = _opt(
+        None,
+        "where jobs run (default: local if --workers > 1, ray with --address, else "
+        "serial)",
+        choices=("serial", "local", "ray"),
+    )
+    address: str | None = _opt(
+        None, "Ray cluster (ray backend)", metavar="auto|HOST:PORT"
+    )
+
+    def execution(self) -> dict[str, Any]:
+        """``backend`` (chosen), ``workers``, ``address`` for ``run_jobs``."""
+        return {
+            "backend": choose_backend(self.backend, int(self.workers), self.address),
+            "workers": int(self.workers),
+            "address": self.address,
+        }
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class MonitoringRun(Execution):
+    """What the monitoring experiment runs and where (not stored)."""
+
+    data: str = _opt(dc.MISSING, "dataset directory", metavar="DIR")
+    out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
+    methods: str | Sequence[str] = _opt(
+        ",".join(DEFAULT_METHODS),
+        "comma-separated: ours, pca, umap, ours:<ablation>",
+    )
+    seeds: int | Sequence[int] = _opt(20, "number of seeds")
+    first_seed: int = _opt(0, "first seed")
+    sets: str | Sequence[str] | None = _opt(
+        None, "comma-separated task names (default: all)"
+    )
+    ablation: bool = _opt(False, "add the ablation variants of ours")
+    features: str = _opt(
+        "pcae",
+        "perceptual features (thesis 6.2); vfh / gasd / rgb need `lfd-drake dataset "
+        "features DIR` first",
+        choices=FEATURES,
+    )
+    force: bool = _opt(False, "recompute finished (task, method, seed)")
+    plot_latent: bool = _opt(False, "also Figure 6.5")
+    plots: bool = _opt(True, "write no figures", flag="--no-plots")
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class TransferRun(Execution):
+    """What the transfer experiment runs and where (not stored)."""
+
+    setting: str | Sequence[str] = _opt(
+        "skill", "skill, object or domain, or several comma-separated"
+    )
+    data: str = _opt(dc.MISSING, "dataset directory", metavar="DIR")
+    out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
+    limits: str | Sequence[int | str | None] = _opt(
+        "all,10,5,2", "target training positives: 'all' or counts"
+    )
+    seeds: int | Sequence[int] = _opt(20, "number of seeds")
+    first_seed: int = _opt(0, "first seed")
+    sets: str | Sequence[str] | None = _opt(
+        None, "comma-separated task names (default: all)"
+    )
+    modes: str | Sequence[str] | None = _opt(
+        None, "keyframe and/or continuous (default: both)", flag="--mode"
+    )
+    domain_features: str = _opt(
+        DOMAIN_FEATURES,
+        "target domain of --setting domain: a kind of `lfd-drake dataset features`",
+    )
+    test: str = _opt("welch", "significance test over seeds", choices=TESTS)
+    alpha: float = _opt(0.05, "significance level")
+    force: bool = _opt(False, "recompute finished records")
+    summary_only: bool = _opt(
+        False, "run nothing: summarise the records in OUT so far (also during a run)"
+    )
+    plots: bool = _opt(True, "write no figures", flag="--no-plots")
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class RlRun(Execution):
+    """What the RL experiment runs and where (not stored)."""
+
+    out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
+    methods: str | Sequence[str] = _opt("ours,pca,umap", "comma-separated methods")
+    runs: int = _opt(3, "runs per method (seeds)")
+    first_seed: int = _opt(0, "first seed")
+    data: str | None = _opt(None, "dataset with positives", metavar="DIR")
+    rollout_workers: int = _opt(
+        1,
+        "each episode's rollouts in N local processes (the same results)",
+        metavar="N",
+    )
+    plots: bool = _opt(True, "write no figures", flag="--no-plots")
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class ScenarioRun:
+    """What a skill scenario (``scenarios/open_box.py``) runs and where (not
+    stored; its summary holds the seed)."""
+
+    out: str = _opt("", "output directory (default out/SKILL_box)", metavar="OUT")
+    method: str = _opt("ours", "goal model", choices=("ours", "pca", "umap"))
+    seed: int = _opt(0, "seed of the run")
+    data: str | None = _opt(None, "dataset with positives", metavar="DIR")
+    meshcat: bool = _opt(False, "show it live")
+    overwrite: bool = _opt(
+        False, "start over: replace OUT's earlier summary and RL state"
+    )
+    scripted: bool = _opt(
+        False, "only the scripted reference motion (no learning; a station check)"
+    )
+    rollout_workers: int = _opt(
+        1,
+        "each episode's rollouts in N local processes (the same results)",
+        metavar="N",
+    )

@@ -1,0 +1,558 @@
+"""The thesis model's parts (thesis chapter 4): settings, data, modules and losses.
+
+:class:`~lfd_drake.learning.representation.ThesisModel` (the scikit-learn-like model
+that trains and applies them) is built from these; they are public for tests and
+for code that reuses a module (e.g. :mod:`lfd_drake.learning.domain`'s encoder).
+
+The model maps generic perceptual features ``x`` (e.g. the 128-D point cloud
+autoencoder code of the segmented object) to a low-dimensional latent ``z`` on which
+the goal HMM is learned. It has three modules (thesis 4.1.2, Figure 4.1):
+
+* ``Encoder``  M_E: X -> Z, a 2-layer MLP with ReLU;
+* ``Decoder``  M_D: Z -> X, a 2-layer MLP with ReLU;
+* ``NextStatePredictor`` M_N: a single-layer Elman RNN (tanh) fed
+  ``concat(z_t, a_t, a_{t+1})`` followed by 50 % dropout and a linear output layer
+  that predicts ``z_hat_{t+1}`` (thesis 4.1.1: the action is the end-effector pose at
+  t and t + 1).
+
+Losses (thesis eq. 4.1 / 4.2), for a batch B of n demonstrations with k frames each
+(k may differ per demonstration), MSE being the mean over the vector's components::
+
+    L1 = 1/n sum_i sum_{t=1}^{k-1} MSE(z_{t+1}, z_hat_{t+1})
+    L2 = 1/n sum_i sum_{t=1}^{k-1} MSE(x_{t+1}, M_D(z_hat_{t+1}))
+    L3 = 1/n sum_i sum_{t=1}^{k-1} MSE(x_t, M_D(z_t))
+    L_total = alpha L1 + beta L2 + gamma L3
+    L_C(B) = max(0, margin - L_total(B))
+    L_final(B) = L_total(B) + L_C(B_shuffled)
+
+``B_shuffled`` permutes the frames (x and a together) inside every demonstration.
+
+Data contract: a demonstration is a pair ``(x, a)`` with ``x`` of shape (T, D)
+(perceptual features) and ``a`` of shape (T, 7) (end-effector pose in the object frame:
+translation xyz and unit quaternion wxyz). Frames flagged "no observation" must be
+removed upstream, before a demonstration reaches this module: every row here is an
+observed frame. Quaternion signs should be made consistent upstream (q and -q are the
+same rotation but different network inputs).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = [
+    "ABLATIONS",
+    "ACTION_DIM",
+    "ARCHITECTURE_FIELDS",
+    "Decoder",
+    "Encoder",
+    "HasNetwork",
+    "NextStatePredictor",
+    "PaddedBatch",
+    "ThesisModelConfig",
+    "ThesisNetwork",
+    "as_demo_arrays",
+    "as_feature_frames",
+    "demo_features",
+    "keep_best_state",
+    "pad_demos",
+    "shuffle_batch",
+    "thesis_losses",
+    "total_loss_terms",
+]
+
+#: Size of an action frame: translation xyz + unit quaternion wxyz.
+ACTION_DIM = 7
+
+#: Config fields that determine the network's parameter shapes. A saved model whose
+#: values differ from the expected ones cannot be loaded into that architecture.
+ARCHITECTURE_FIELDS = (
+    "latent_dim",
+    "encoder_hidden",
+    "decoder_hidden",
+    "rnn_hidden",
+    "use_nsp",
+    "use_decoder",
+    "use_action",
+)
+
+
+# --------------------------------------------------------------------------- config
+
+
+@dataclass
+class ThesisModelConfig:
+    """Hyper-parameters of :class:`~lfd_drake.learning.representation.ThesisModel`.
+
+    The defaults are the thesis's keyframe setting (thesis 4.2 and 5.1); use
+    :meth:`for_mode` for the continuous one and :meth:`for_ablation` for the ablation
+    study of thesis 6.3.
+    """
+
+    #: Dimension of the latent space Z (8, like the PCA baseline of Eteke et al.).
+    latent_dim: int = 8
+    #: Hidden width of the 2-layer encoder / decoder MLPs. The thesis does not give it.
+    #: 64 sits between the 128-D input and the 8-D code (a funnel 128 -> 64 -> 8) and
+    #: keeps the encoder at ~8.8k parameters: a skill has only 10-40 demonstrations
+    #: of ~5-60 frames (a few hundred frames), and the thesis stresses a small model
+    #: for this low-data regime (4.1.2).
+    encoder_hidden: int = 64
+    decoder_hidden: int = 64
+    #: Hidden size of the Elman RNN of the next state predictor (not given by the
+    #: thesis; 32 is 4x the latent size and keeps the NSP at ~2.1k parameters).
+    rnn_hidden: int = 32
+    #: Loss weights (thesis 4.2): alpha = 4 keyframe / 1 continuous, beta = gamma = 1.
+    alpha: float = 4.0
+    beta: float = 1.0
+    gamma: float = 1.0
+    #: Contrastive (negative) loss on frame-shuffled demos: on for keyframe, off for
+    #: continuous demonstrations (thesis 4.2.1).
+    contrastive: bool = True
+    #: Hinge margin of L_C (thesis eq. 4.2: 0.01).
+    margin: float = 0.01
+    #: Adam settings (thesis 5.1).
+    lr: float = 1e-3
+    weight_decay: float = 1e-5
+    #: Training epochs (thesis 5.1: 400).
+    epochs: int = 400
+    #: Dropout ratio on the NSP's linear output layer (thesis 5.1: 50 %).
+    dropout: float = 0.5
+    #: Demonstrations per batch; ``None`` uses all training demos in one batch. The
+    #: thesis allows a different n for each batch; the last batch of an epoch holds the
+    #: remainder. Not given by the thesis: 4 gives ~5 updates per epoch on 20 demos.
+    batch_size: int | None = 4
+    #: How often (in epochs) ``select_fn`` / the validation loss are evaluated.
+    eval_every: int = 10
+    #: Ablation switches (thesis 6.3).
+    use_nsp: bool = True
+    use_decoder: bool = True
+    use_action: bool = True
+    #: Whether L1's target z_{t+1} = M_E(x_{t+1}) is detached. Eq. 4.1 has no
+    #: stop-gradient and the text says L1 is "mainly" (not only) for training the NSP,
+    #: and that without a decoder the model can collapse to a constant latent (6.3.1),
+    #: which needs the encoder to receive L1's gradient. So, following the text
+    #: literally, the target is NOT detached by default.
+    detach_l1_target: bool = False
+    #: Standardize x per feature with the training frames' mean / std (see
+    #: :meth:`~lfd_drake.learning.representation.ThesisModel.fit`).
+    standardize_inputs: bool = True
+    #: Seed of the weight initialisation, dropout, batch order and frame shuffles.
+    seed: int = 0
+    #: "keyframe" or "continuous"; informational (for_mode sets alpha / contrastive).
+    mode: str = "keyframe"
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` for inconsistent settings."""
+        if self.mode not in ("keyframe", "continuous"):
+            raise ValueError(
+                f"mode must be 'keyframe' or 'continuous', got {self.mode!r}"
+            )
+        for name in ("latent_dim", "encoder_hidden", "decoder_hidden", "rnn_hidden"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.epochs < 0:
+            raise ValueError(f"epochs must be >= 0, got {self.epochs}")
+        if self.eval_every < 1:
+            raise ValueError(f"eval_every must be >= 1, got {self.eval_every}")
+        if self.batch_size is not None and self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1 or None, got {self.batch_size}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if not (self.use_nsp or self.use_decoder):
+            raise ValueError(
+                "use_nsp=False and use_decoder=False leaves no loss term to train"
+            )
+
+    @classmethod
+    def for_mode(cls, mode: str, **overrides: Any) -> ThesisModelConfig:
+        """Thesis defaults for ``"keyframe"`` (alpha 4, contrastive on) or
+        ``"continuous"`` (alpha 1, contrastive off) demonstrations, then overrides."""
+        if mode == "keyframe":
+            base: dict[str, Any] = {"alpha": 4.0, "contrastive": True}
+        elif mode == "continuous":
+            base = {"alpha": 1.0, "contrastive": False}
+        else:
+            raise ValueError(f"mode must be 'keyframe' or 'continuous', got {mode!r}")
+        base["mode"] = mode
+        base.update(overrides)
+        return cls(**base)
+
+    @classmethod
+    def for_ablation(
+        cls, name: str, mode: str = "keyframe", **overrides: Any
+    ) -> ThesisModelConfig:
+        """Config of one ablation case of thesis 6.3 (a key of :data:`ABLATIONS`)."""
+        if name not in ABLATIONS:
+            raise ValueError(
+                f"unknown ablation {name!r}; expected one of {sorted(ABLATIONS)}"
+            )
+        merged = dict(ABLATIONS[name])
+        merged.update(overrides)
+        return cls.for_mode(mode, **merged)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ThesisModelConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown ThesisModelConfig fields: {unknown}")
+        return cls(**data)
+
+
+#: Overrides for the ablation study (thesis 6.3), on top of the mode's defaults.
+#: In the continuous mode the contrastive loss is already off, so "no_decoder" equals
+#: "no_decoder_no_contrastive" there and "no_contrastive" equals "normal".
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "normal": {},
+    # Effectively an auto-encoder: only L3 remains.
+    "no_nsp": {"use_nsp": False},
+    # Decoder and its loss terms (L2, L3) disabled: only L1 (+ contrastive) remains.
+    "no_decoder": {"use_decoder": False},
+    "no_decoder_no_contrastive": {"use_decoder": False, "contrastive": False},
+    # The NSP gets only z_t, no end-effector poses.
+    "no_action": {"use_action": False},
+    "no_contrastive": {"contrastive": False},
+}
+
+
+# --------------------------------------------------------------------------- data
+
+
+def as_demo_arrays(demo: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(x, a)`` float64 arrays of one demonstration.
+
+    Accepts a pair ``(x, a)``, a mapping with keys ``"x"`` and ``"a"`` or an object
+    with attributes ``x`` and ``a``. Frames without an observation must already have
+    been removed.
+    """
+    if isinstance(demo, dict):
+        x, a = demo["x"], demo["a"]
+    elif hasattr(demo, "x") and hasattr(demo, "a"):
+        x, a = demo.x, demo.a
+    elif isinstance(demo, (tuple, list)) and len(demo) == 2:
+        x, a = demo
+    else:
+        raise TypeError(
+            "a demonstration must be a pair (x, a), a dict with 'x' and 'a' or an "
+            f"object with attributes x and a; got {type(demo).__name__}"
+        )
+    x = np.asarray(x, dtype=np.float64)
+    a = np.asarray(a, dtype=np.float64)
+    if x.ndim != 2 or a.ndim != 2:
+        raise ValueError(
+            f"x and a must be 2-D (T, D) and (T, 7); got shapes {x.shape}, {a.shape}"
+        )
+    if x.shape[0] != a.shape[0]:
+        raise ValueError(
+            f"x and a must have the same number of frames; got {x.shape[0]} and "
+            f"{a.shape[0]}"
+        )
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(a))):
+        raise ValueError("demonstration contains non-finite values")
+    return x, a
+
+
+def demo_features(demo: Any) -> np.ndarray:
+    """The features ``x`` (T, D), float64, of a demonstration (as
+    :func:`as_demo_arrays` takes it) or of a bare (T, D) array."""
+    if isinstance(demo, np.ndarray):
+        x = np.asarray(demo, dtype=np.float64)
+        if x.ndim != 2:
+            raise ValueError(f"x must be 2-D (T, D); got shape {x.shape}")
+        return x
+    return as_demo_arrays(demo)[0]
+
+
+def as_feature_frames(x: np.ndarray, input_dim: int | None) -> np.ndarray:
+    """``x`` as float64 frames (T, input_dim), one frame (D,) as (1, D): the input
+    check of every representation's ``transform``."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[None, :]
+    if x.ndim != 2 or x.shape[1] != input_dim:
+        raise ValueError(f"x must have shape (T, {input_dim}); got {x.shape}")
+    return x
+
+
+@dataclass
+class PaddedBatch:
+    """Demonstrations padded to a common length.
+
+    ``x`` (n, K, D) and ``a`` (n, K, A) are zero beyond each demo's length;
+    ``lengths`` (n,) holds the frame counts and ``mask`` (n, K) marks real frames.
+    """
+
+    x: torch.Tensor
+    a: torch.Tensor
+    lengths: torch.Tensor
+    mask: torch.Tensor
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[0])
+
+
+def pad_demos(demos: Sequence[Any], dtype: torch.dtype = torch.float32) -> PaddedBatch:
+    """Pad a list of demonstrations ``(x, a)`` (arrays or tensors) to a PaddedBatch.
+
+    The values are used as given (no standardization).
+    """
+    if len(demos) == 0:
+        raise ValueError("empty batch")
+    xs, as_ = [], []
+    for d in demos:
+        if isinstance(d, (tuple, list)) and all(torch.is_tensor(v) for v in d):
+            x, a = d
+        else:
+            x, a = as_demo_arrays(d)
+        xs.append(torch.as_tensor(x, dtype=dtype))
+        as_.append(torch.as_tensor(a, dtype=dtype))
+    lengths = torch.tensor([x.shape[0] for x in xs], dtype=torch.long)
+    k = int(lengths.max())
+    n = len(xs)
+    x_pad = xs[0].new_zeros((n, k, xs[0].shape[1]))
+    a_pad = as_[0].new_zeros((n, k, as_[0].shape[1]))
+    for i, (x, a) in enumerate(zip(xs, as_, strict=True)):
+        x_pad[i, : x.shape[0]] = x
+        a_pad[i, : a.shape[0]] = a
+    mask = torch.arange(k)[None, :] < lengths[:, None]
+    return PaddedBatch(x_pad, a_pad, lengths, mask)
+
+
+def shuffle_batch(batch: PaddedBatch, generator: torch.Generator) -> PaddedBatch:
+    """B_shuffled: permute the frames (x and a together) inside each demonstration.
+
+    Each demo gets its own uniformly random permutation of its real frames, drawn
+    from ``generator``; padding stays at the end.
+    """
+    keys = torch.rand(batch.mask.shape, generator=generator)
+    keys = torch.where(batch.mask, keys, torch.full_like(keys, 2.0))
+    perm = keys.argsort(dim=1)
+    x = torch.gather(batch.x, 1, perm[..., None].expand_as(batch.x))
+    a = torch.gather(batch.a, 1, perm[..., None].expand_as(batch.a))
+    return PaddedBatch(x, a, batch.lengths, batch.mask)
+
+
+# --------------------------------------------------------------------------- modules
+
+
+class _TwoLayerMlp(nn.Module):
+    """``in_dim -> hidden -> out_dim``: Linear, ReLU, Linear (as ``net``)."""
+
+    def __init__(self, in_dim: int, hidden: int, out_dim: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim)
+        )
+
+    def forward(self, v: torch.Tensor) -> torch.Tensor:
+        return self.net(v)
+
+
+class Encoder(_TwoLayerMlp):
+    """M_E: X -> Z, 2-layer MLP with ReLU (linear output):
+    ``Encoder(input_dim, hidden, latent_dim)``."""
+
+
+class Decoder(_TwoLayerMlp):
+    """M_D: Z -> X, 2-layer MLP with ReLU (linear output):
+    ``Decoder(latent_dim, hidden, output_dim)``."""
+
+
+class NextStatePredictor(nn.Module):
+    """M_N: single-layer Elman RNN (tanh) + dropout + linear output layer.
+
+    Input at step t: ``concat(z_t, a_t, a_{t+1})`` (only ``z_t`` when
+    ``use_action`` is False); output: ``z_hat_{t+1}``. The recurrent state carries
+    the history of the demonstration up to t.
+    """
+
+    def __init__(
+        self,
+        latent_dim: int,
+        action_dim: int,
+        hidden: int,
+        dropout: float,
+        use_action: bool = True,
+    ) -> None:
+        super().__init__()
+        self.use_action = use_action
+        in_dim = latent_dim + (2 * action_dim if use_action else 0)
+        self.rnn = nn.RNN(
+            in_dim, hidden, num_layers=1, nonlinearity="tanh", batch_first=True
+        )
+        self.dropout = nn.Dropout(dropout)
+        self.out = nn.Linear(hidden, latent_dim)
+
+    def forward(
+        self,
+        z: torch.Tensor,
+        a_now: torch.Tensor,
+        a_next: torch.Tensor,
+        h0: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``z`` (n, K, L), ``a_now`` / ``a_next`` (n, K, A) -> (z_hat (n, K, L), h)."""
+        inp = torch.cat([z, a_now, a_next], dim=-1) if self.use_action else z
+        out, h = self.rnn(inp, h0)
+        return self.out(self.dropout(out)), h
+
+
+class ThesisNetwork(nn.Module):
+    """Encoder + optional Decoder + optional NextStatePredictor."""
+
+    def __init__(
+        self, input_dim: int, action_dim: int, config: ThesisModelConfig
+    ) -> None:
+        super().__init__()
+        self.input_dim = int(input_dim)
+        self.action_dim = int(action_dim)
+        self.encoder = Encoder(input_dim, config.encoder_hidden, config.latent_dim)
+        self.decoder = (
+            Decoder(config.latent_dim, config.decoder_hidden, input_dim)
+            if config.use_decoder
+            else None
+        )
+        self.nsp = (
+            NextStatePredictor(
+                config.latent_dim,
+                action_dim,
+                config.rnn_hidden,
+                config.dropout,
+                config.use_action,
+            )
+            if config.use_nsp
+            else None
+        )
+
+
+# --------------------------------------------------------------------------- losses
+
+
+class HasNetwork(Protocol):
+    """A fitted model holding its network (a
+    :class:`~lfd_drake.learning.representation.ThesisModel`)."""
+
+    network_: ThesisNetwork | None
+
+
+def _net_of(model: ThesisNetwork | HasNetwork) -> ThesisNetwork:
+    if isinstance(model, ThesisNetwork):
+        return model
+    net = getattr(model, "network_", None)
+    if isinstance(net, ThesisNetwork):
+        return net
+    raise TypeError("expected a ThesisNetwork or a fitted ThesisModel")
+
+
+def _as_batch(batch: PaddedBatch | Sequence[Any]) -> PaddedBatch:
+    return batch if isinstance(batch, PaddedBatch) else pad_demos(batch)
+
+
+def total_loss_terms(
+    model: ThesisNetwork | HasNetwork,
+    batch: PaddedBatch | Sequence[Any],
+    config: ThesisModelConfig,
+) -> dict[str, torch.Tensor]:
+    """L1, L2, L3 and L_total of eq. 4.1 for one batch (network-input units).
+
+    Terms of disabled modules are 0 (no NSP: L1 = L2 = 0; no decoder: L2 = L3 = 0).
+    A demo with k frames contributes k - 1 terms (none if k = 1).
+    """
+    net = _net_of(model)
+    b = _as_batch(batch)
+    n = b.n
+    z = net.encoder(b.x)  # (n, K, L)
+    zero = z.new_zeros(())
+    l1 = l2 = l3 = zero
+    if b.x.shape[1] >= 2:
+        # pair_mask[i, t] = 1 where frames t and t+1 (0-based) both exist, i.e. for
+        # t = 0 .. k_i - 2, the thesis's t = 1 .. k - 1.
+        pair_mask = b.mask[:, 1:].to(z.dtype)
+        if net.nsp is not None:
+            z_hat, _ = net.nsp(z[:, :-1], b.a[:, :-1], b.a[:, 1:])
+            target = z[:, 1:].detach() if config.detach_l1_target else z[:, 1:]
+            l1 = (((target - z_hat) ** 2).mean(-1) * pair_mask).sum() / n
+            if net.decoder is not None:
+                x_hat_next = net.decoder(z_hat)
+                l2 = (((b.x[:, 1:] - x_hat_next) ** 2).mean(-1) * pair_mask).sum() / n
+        if net.decoder is not None:
+            x_rec = net.decoder(z[:, :-1])
+            l3 = (((b.x[:, :-1] - x_rec) ** 2).mean(-1) * pair_mask).sum() / n
+    if net.nsp is None:
+        total = config.gamma * l3
+    elif net.decoder is None:
+        total = config.alpha * l1
+    else:
+        total = config.alpha * l1 + config.beta * l2 + config.gamma * l3
+    return {"L1": l1, "L2": l2, "L3": l3, "L_total": total}
+
+
+def thesis_losses(
+    model: ThesisNetwork | HasNetwork,
+    batch: PaddedBatch | Sequence[Any],
+    config: ThesisModelConfig,
+    generator: torch.Generator | None = None,
+    shuffled: PaddedBatch | Sequence[Any] | None = None,
+) -> dict[str, torch.Tensor]:
+    """All loss terms of eq. 4.1 and 4.2 for one batch.
+
+    Returns a dict of scalar tensors: ``L1``, ``L2``, ``L3``, ``L_total`` (on B),
+    ``L_total_shuffled`` (L_total on B_shuffled), ``L_C`` (= max(0, margin -
+    L_total_shuffled)) and ``L_final`` (= L_total + L_C). With
+    ``config.contrastive`` False, ``L_total_shuffled`` and ``L_C`` are 0.
+
+    ``batch`` is in network-input units (already standardized). ``shuffled`` gives
+    B_shuffled explicitly; otherwise it is drawn with :func:`shuffle_batch` from
+    ``generator`` (a fresh ``torch.Generator`` seeded with ``config.seed`` if None).
+    Dropout follows the module's train/eval mode.
+    """
+    b = _as_batch(batch)
+    terms = total_loss_terms(model, b, config)
+    zero = terms["L_total"].new_zeros(())
+    if config.contrastive:
+        if shuffled is None:
+            if generator is None:
+                generator = torch.Generator().manual_seed(config.seed)
+            shuffled = shuffle_batch(b, generator)
+        shuffled_total = total_loss_terms(model, shuffled, config)["L_total"]
+        l_c = torch.clamp(config.margin - shuffled_total, min=0.0)
+    else:
+        shuffled_total = zero
+        l_c = zero
+    terms["L_total_shuffled"] = shuffled_total
+    terms["L_C"] = l_c
+    terms["L_final"] = terms["L_total"] + l_c
+    return terms
+
+
+# ------------------------------------------------------------------------- training
+
+
+def keep_best_state(
+    module: nn.Module,
+    best_state: dict[str, torch.Tensor] | None,
+    n_epochs: int,
+    best_epoch: int | None,
+) -> int | None:
+    """The end of a training loop with epoch selection: loads ``best_state`` (the
+    selected epoch's parameters, if one was kept) into ``module`` and leaves it in
+    eval mode. Returns the epoch the parameters are from: ``best_epoch`` when a
+    state was kept, else the last one (``best_epoch`` as given after 0 epochs)."""
+    if best_state is not None:
+        module.load_state_dict(best_state)
+    elif n_epochs > 0:
+        best_epoch = n_epochs - 1
+    module.eval()
+    return best_epoch

@@ -1,0 +1,140 @@
+"""The RL experiment runner (``lfd-drake experiment rl``) end to end, at the smallest
+size that still runs real rollouts: 2 recorded positives, 2 imperfect demos, a PCA
+goal model, one episode of 2 rollouts (4 executions with the greedy ones), keyframe
+mode (its rollouts render only at the keyframes)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lfd_drake.experiments import reinforcement as rx
+from lfd_drake.experiments import reinforcement_report as report
+from lfd_drake.experiments.settings import RlRun, RlSettings
+
+pytestmark = pytest.mark.slow
+
+#: Open success: the lid ends above this [rad] (README).
+OPEN_RAD = 1.5
+TINY = RlSettings(
+    mode="keyframe",
+    positives=2,
+    teachers=2,
+    imperfect_demos=2,
+    hmm_restarts=1,
+    n_episodes=1,
+    n_rollouts=2,
+    n_elites=2,
+    html=False,
+)
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _run(out, settings: RlSettings = TINY) -> dict:
+    return rx.run_rl_experiment(
+        settings, RlRun(out=str(out), methods="pca", runs=1), progress=False
+    )
+
+
+@pytest.fixture(scope="module")
+def rl_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rl") / "out"
+    return out, _run(out)
+
+
+def _records(out) -> list[dict]:
+    return [json.loads(x) for x in (out / rx.RESULTS_FILE).read_text().splitlines()]
+
+
+def test_one_run_records_physics_consistent_executions(rl_run):
+    out, summary = rl_run
+    assert summary["errors"] == [] and summary["task"] == "box1_open_keyframe"
+    assert summary["data"]["n_positives"] == 2
+    assert len(summary["data"]["imperfect_success"]) == 2
+    (rec,) = _records(out)
+    assert (rec["method"], rec["seed"], rec["error"]) == ("pca", 0, None)
+    assert rec["settings"] == json.loads(json.dumps(summary["settings"]))
+    # Every execution of the run: greedy before RL and after its one episode, and
+    # the episode's rollouts.
+    state = json.loads((out / "runs" / "pca_s0" / "rl_state.json").read_text())
+    greedy, episodes = state["checkpoints"], state["episodes"]
+    assert [len(g) for g in greedy] == [TINY.n_greedy] * (TINY.n_episodes + 1)
+    assert [len(e) for e in episodes] == [TINY.n_rollouts] * TINY.n_episodes
+    every = [r for rs in greedy + episodes for r in rs]
+    for r in every:
+        assert not r.get("failed"), r
+        # Success is by physics and the documented thresholds.
+        assert r["success"] == (
+            r["final_opening"] > OPEN_RAD and r["displacement"] < 0.02
+        )
+        assert r["monitor_correct"] == (r["monitor_success"] == r["success"])
+        assert np.isfinite(r["return"]) and r["return"] >= 0.0
+    # The record's curves are the per-checkpoint / per-episode means.
+    for key, field, groups in (
+        ("greedy_success", "success", greedy),
+        ("greedy_return", "return", greedy),
+        ("greedy_final_opening", "final_opening", greedy),
+        ("rollout_success", "success", episodes),
+        ("rollout_return", "return", episodes),
+    ):
+        want = [np.mean([r[field] for r in rs]) for rs in groups]
+        assert rec[key] == pytest.approx(want, abs=1e-12), key
+    assert (rec["initial_success"], rec["final_success"]) == (
+        rec["greedy_success"][0],
+        rec["greedy_success"][-1],
+    )
+    assert rec["monitoring_accuracy_during_rl"] == pytest.approx(
+        np.mean([r["monitor_correct"] for r in every])
+    )
+    # The greedy executions' ground-truth lid traces end where the lid came to rest.
+    for trace, (r,) in zip(rec["greedy_lid_angle"], greedy, strict=True):
+        assert len(trace["t"]) == len(trace["angle"]) > 10
+        assert trace["angle"][-1] == pytest.approx(r["final_opening"], abs=0.05)
+
+
+def test_summary_table_and_figures_are_the_records_statistics(rl_run):
+    out, summary = rl_run
+    (rec,) = _records(out)
+    s = summary["methods"]["pca"]
+    # One run: the mean is the run, the spread zero.
+    assert s["n_runs"] == 1 and s["seeds"] == [0]
+    assert s["greedy_success_mean"] == [float(x) for x in rec["greedy_success"]]
+    assert s["greedy_success_std"] == [0.0] * (TINY.n_episodes + 1)
+    assert s["greedy_return_mean"] == pytest.approx(rec["greedy_return"])
+    assert s["initial_success"]["mean"] == float(rec["initial_success"])
+    assert s["final_success"]["mean"] == float(rec["final_success"])
+    written = json.loads((out / rx.SUMMARY_FILE).read_text())
+    assert written["methods"] == json.loads(json.dumps(summary["methods"]))
+    table = (out / rx.TABLE_FILE).read_text()
+    assert table == report.format_table(summary["methods"])
+    row = next(line for line in table.splitlines() if line.startswith("pca"))
+    curve = " ".join(f"{float(x):.2f}±0.00" for x in rec["greedy_success"])
+    assert curve in row
+    for name in (rx.FIG_SUCCESS, rx.FIG_MONITORING):
+        assert (out / name).read_bytes()[:8] == PNG
+    assert summary["figures"] == [
+        str(out / rx.FIG_SUCCESS),
+        str(out / rx.FIG_MONITORING),
+    ]
+
+
+def test_lid_angle_plot_of_a_real_record(rl_run, tmp_path):
+    out, _ = rl_run
+    (rec,) = _records(out)
+    assert report.plot_lid_angles(rec, tmp_path / "lid.png", "box1_open_keyframe")
+    assert (tmp_path / "lid.png").read_bytes()[:8] == PNG
+    # No traces (e.g. a run resumed from an older state): no figure.
+    bare = {**rec, "greedy_lid_angle": [None] * len(rec["greedy_success"])}
+    assert not report.plot_lid_angles(bare, tmp_path / "none.png", "x")
+    assert not (tmp_path / "none.png").exists()
+
+
+def test_rerun_skips_the_finished_run(rl_run):
+    out, summary = rl_run
+    before = (out / rx.RESULTS_FILE).read_text()
+    again = _run(out)
+    assert (out / rx.RESULTS_FILE).read_text() == before
+    assert again["errors"] == []
+    assert again["methods"] == summary["methods"]
