@@ -408,7 +408,16 @@ def test_pca_roundtrip_and_variance(tmp_path) -> None:
         UmapRepresentation.load(tmp_path / "pca.pkl")
 
 
-def test_umap_roundtrip_and_neighbor_clip(tmp_path) -> None:
+@pytest.fixture
+def keep_torch_threads():
+    """A UMAP fit starts numba's OpenMP threads, which resets the thread count
+    torch shares with it (to the number of cores): restore it for later tests."""
+    n = torch.get_num_threads()
+    yield
+    torch.set_num_threads(n)
+
+
+def test_umap_roundtrip_and_neighbor_clip(tmp_path, keep_torch_threads) -> None:
     demos = progress_demos(3, seed=11, t_range=(4, 5))  # 12 frames
     um = UmapRepresentation(n_components=2, seed=0).fit(demos)
     assert um.n_neighbors_ == 11

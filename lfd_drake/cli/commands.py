@@ -84,7 +84,9 @@ def _add_bench(sub: Any) -> None:
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--views", type=int, default=16, help="perception: views each")
-    p.add_argument("--pcae", default=None, help="perception: PCAE weights file")
+    p.add_argument(
+        "--pcae", default=None, help="perception: PCAE weights file, or task | generic"
+    )
     p.add_argument(
         "--objects",
         default="box1,box2",
@@ -127,8 +129,26 @@ def _add_pretrain(sub: Any) -> None:
         help="pretrain the point cloud autoencoder (skill-agnostic)",
     )
     p.add_argument("--out", default="out/pcae")
+    p.add_argument(
+        "--corpus",
+        choices=("task", "generic"),
+        default="task",
+        help="task: box1/box2 views + primitives; generic: no task object, no lid "
+        "(pybullet meshes, needs the pretrain extra)",
+    )
     p.add_argument("--per-object", type=int, default=600, help="rendered clouds each")
     p.add_argument("--synthetic", type=int, default=800, help="primitive shapes")
+    p.add_argument("--meshes", type=int, default=1000, help="generic: random_urdfs")
+    p.add_argument("--views", type=int, default=2, help="generic: views per mesh")
+    p.add_argument(
+        "--primitives", type=int, default=200, help="generic: rendered primitives"
+    )
+    p.add_argument(
+        "--probe-per-object",
+        type=int,
+        default=100,
+        help="generic: held-out box1/box2 views for the lid-angle probe",
+    )
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=50)
     p.add_argument("--lr", type=float, default=5e-4)
@@ -161,7 +181,11 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--rate", type=float, default=10.0, help="continuous rate [Hz]")
     p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
     p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
-    p.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
+    p.add_argument(
+        "--pcae",
+        default=None,
+        help="PCAE weights: a file, or task | generic (default: task)",
+    )
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--out", required=True)
     add_options(p, Execution, title=EXECUTION_TITLE, defaults=True)
@@ -189,7 +213,11 @@ def _add_dataset(sub: Any) -> None:
     b.add_argument("spec", metavar="SPEC", help="e.g. datasets/standard.yaml")
     b.add_argument("--out", required=True, help="dataset directory")
     b.add_argument("--replays", action="store_true", help="save Meshcat replays")
-    b.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
+    b.add_argument(
+        "--pcae",
+        default=None,
+        help="PCAE weights: a file, or task | generic (default: task)",
+    )
     b.add_argument("--overwrite", action="store_true", help="re-record existing demos")
     add_options(b, Execution, title=EXECUTION_TITLE, defaults=True)
     pl = add_command(
@@ -220,7 +248,11 @@ def _add_dataset(sub: Any) -> None:
     f.add_argument("--skill", default=None)
     f.add_argument("--mode", default=None, choices=MODES)
     f.add_argument("--max-demos", type=int, default=None, help="per set (for checks)")
-    f.add_argument("--pcae", default=None, help="PCAE weights (default: shipped)")
+    f.add_argument(
+        "--pcae",
+        default=None,
+        help="PCAE weights: a file, or task | generic (default: task)",
+    )
     f.add_argument(
         "--overwrite", action="store_true", help="recompute demos already computed"
     )

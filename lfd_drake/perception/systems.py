@@ -58,6 +58,11 @@ from lfd_drake.sim.station import GetPlant
 
 #: The PCAE encoder shipped with the package (see ``lfd-drake pretrain-pcae``).
 DEFAULT_PCAE_WEIGHTS = weights_file("pcae_encoder.npz")
+#: The shipped PCAE variants by name (``LoadPcae("generic")``, ``--pcae generic``).
+PCAE_VARIANTS = {
+    "task": DEFAULT_PCAE_WEIGHTS,
+    "generic": weights_file("pcae_generic.npz"),
+}
 #: Sign reference for action quaternions: the hand pointing down in O.
 HAND_DOWN_Q = np.array([0.0, 1.0, 0.0, 0.0])
 
@@ -550,10 +555,17 @@ class PointCloudEncoder(LeafSystem):
 
 
 def LoadPcae(path: str | Path | None = None):
-    """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake)."""
+    """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake).
+
+    ``path`` is a weights file or the name of a shipped variant
+    (:data:`PCAE_VARIANTS`): ``"task"`` (the default; pretrained on the task objects'
+    clouds) or ``"generic"`` (pretrained on generic shapes only).
+    """
     # Here, not at the top: it imports torch, which only the features need.
     from lfd_drake.learning.pcae import PcaeFeatures
 
+    if isinstance(path, str) and path in PCAE_VARIANTS:
+        path = PCAE_VARIANTS[path]
     path = Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS
     if not path.exists():
         raise FileNotFoundError(

@@ -12,6 +12,14 @@ Achlioptas et al. autoencoder with the Chamfer loss, and writes:
   the lid-angle linear probe) and ``DIR/loss.png``.
 
 Training resumes from ``DIR/pcae_full.npz`` if it exists (``--epochs`` more).
+
+``--corpus generic`` pretrains instead on a corpus without any task object or hinged
+lid (:mod:`lfd_drake.tools.generic_corpus`: meshes of ``pybullet_data`` and primitives,
+rendered through the same station and perception), as the thesis's ShapeNet PCAE;
+it writes ``DIR/pcae_generic.npz`` (ship it as ``lfd_drake/weights/pcae_generic.npz``)
+and reports the lid-angle probe on a held-out set of box1/box2 views
+(``DIR/probe.npz``, seed :data:`PROBE_SEED`) for these weights and for the shipped task
+weights alike.
 """
 
 from __future__ import annotations
@@ -24,7 +32,13 @@ import numpy as np
 from tqdm import tqdm
 
 from lfd_drake.fileio import save_figure
+from lfd_drake.perception.systems import LoadPcae
 from lfd_drake.resources import diagrams_dir
+from lfd_drake.tools.generic_corpus import BuildGenericCorpus
+
+#: Seed of the held-out box1/box2 probe views (box2: this + 1000); training renders
+#: the task objects with ``--seed`` + 1000 i, small numbers, so never these views.
+PROBE_SEED = 770_001
 
 
 def RenderObjectClouds(
@@ -172,6 +186,7 @@ def pretrain_main(args) -> int:
     from lfd_drake.learning.pcae import PcaeFeatures
 
     torch.set_num_threads(max(1, args.threads))
+    generic = getattr(args, "corpus", "task") == "generic"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     corpus_file = out / "corpus.npz"
@@ -181,7 +196,12 @@ def pretrain_main(args) -> int:
         print(f"reusing {corpus_file} ({len(corpus['clouds'])} clouds)")
     else:
         t = time.time()
-        corpus = BuildCorpus(args.per_object, args.synthetic, args.seed)
+        if generic:
+            corpus = BuildGenericCorpus(
+                args.meshes, args.views, args.primitives, args.synthetic, args.seed
+            )
+        else:
+            corpus = BuildCorpus(args.per_object, args.synthetic, args.seed)
         tmp = out / ".corpus.tmp.npz"
         np.savez_compressed(tmp, **corpus)
         tmp.replace(corpus_file)
@@ -213,6 +233,13 @@ def pretrain_main(args) -> int:
     train_seconds = time.time() - t
     pcae.save(full.with_suffix(".tmp.npz"))
     full.with_suffix(".tmp.npz").replace(full)
+    if generic:
+        pcae.save(out / "pcae_generic.npz", encoder_only=True)
+        report = _generic_report(args, out, corpus, pcae, warm, train_seconds)
+        (out / "report.json").write_text(json.dumps(report, indent=2))
+        _plot_losses(report, out / "loss.png")
+        print(json.dumps({k: v for k, v in report.items() if "chamfer" not in k}))
+        return 0
     pcae.save(out / "pcae_encoder.npz", encoder_only=True)
     real = np.array([not str(k).startswith("synthetic") for k in kinds])
     features = pcae.transform(clouds[real])
@@ -232,6 +259,89 @@ def pretrain_main(args) -> int:
     _plot_losses(report, out / "loss.png")
     print(json.dumps({k: v for k, v in report.items() if "chamfer" not in k}))
     return 0
+
+
+def HeldOutProbeSet(
+    n_per_object: int,
+    seed: int = PROBE_SEED,
+    n_points: int = 2048,
+    progress: bool = True,
+) -> dict:
+    """Rendered box1/box2 views (as :func:`BuildCorpus` renders them, other seeds)
+    for the lid-angle probe of weights that never trained on them."""
+    parts, kinds, angles = [], [], []
+    for i, name in enumerate(("box1", "box2")):
+        r = RenderObjectClouds(
+            diagrams_dir() / f"{name}.scenario.yaml",
+            name,
+            n_per_object,
+            seed + 1000 * i,
+            n_points,
+            progress,
+        )
+        parts.append(r["clouds"])
+        kinds += [name] * len(r["clouds"])
+        angles.append(r["lid_angles"])
+    return {
+        "clouds": np.concatenate(parts),
+        "kinds": np.array(kinds),
+        "lid_angles": np.concatenate(angles),
+        "seed": np.int64(seed),
+    }
+
+
+def _probe_set(out: Path, n_per_object: int) -> dict:
+    """``out/probe.npz``, rendered once."""
+    path = out / "probe.npz"
+    if path.exists():
+        with np.load(path) as f:
+            return {k: f[k] for k in f.files}
+    probe = HeldOutProbeSet(n_per_object)
+    tmp = out / ".probe.tmp.npz"
+    np.savez_compressed(tmp, **probe)
+    tmp.replace(path)
+    return probe
+
+
+def _generic_report(args, out: Path, corpus: dict, pcae, warm: bool, seconds) -> dict:
+    """Losses, and the lid-angle probe on held-out box1/box2 views for these
+    weights and for the shipped task weights (the same views, the same probe)."""
+    kinds = corpus["kinds"]
+    synthetic = np.array([str(k).startswith("synthetic") for k in kinds])
+    probe = _probe_set(out, args.probe_per_object)
+    r2 = {
+        name: round(
+            LidAngleProbe(model.transform(probe["clouds"]), probe["lid_angles"], 0), 4
+        )
+        for name, model in (("generic", pcae), ("task", LoadPcae("task")))
+    }
+    command = (
+        f"lfd-drake pretrain-pcae --corpus generic --out {args.out} "
+        f"--meshes {args.meshes} --views {args.views} --primitives {args.primitives} "
+        f"--synthetic {args.synthetic} --probe-per-object {args.probe_per_object} "
+        f"--epochs {args.epochs} --batch-size {args.batch_size} --lr {args.lr} "
+        f"--seed {args.seed} --threads {args.threads}"
+    )
+    return {
+        "command": command,
+        "corpus": "generic",
+        "clouds": int(len(kinds)),
+        "rendered_clouds": int((~synthetic).sum()),
+        "rendered_sources": int(len(set(kinds[~synthetic].tolist()))),
+        "skipped_views": int(corpus.get("skipped", 0)),
+        "epochs": int(args.epochs),
+        "resumed": warm,
+        "train_seconds": round(seconds, 1),
+        "train_chamfer": [round(x, 6) for x in pcae.loss_history_],
+        "val_chamfer": [round(x, 6) for x in pcae.val_loss_history_],
+        "probe_set": {
+            "objects": ["box1", "box2"],
+            "clouds": int(len(probe["clouds"])),
+            "seed": int(probe["seed"]),
+        },
+        "lid_angle_probe_r2": r2["generic"],
+        "task_weights_lid_angle_probe_r2": r2["task"],
+    }
 
 
 def _plot_losses(report: dict, path: Path) -> None:
