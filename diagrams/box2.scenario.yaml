@@ -1,5 +1,5 @@
 # The Panda, the table, box2 and a Kinect-like RGBD camera beside the table.
-# Load with lfd_drake.sim.scenario.LoadScenario(filename=...); see README.
+# Load with lfd_drake.sim.scenario.LoadScenario(filename=...); see docs/architecture.md.
 random_seed: 0
 plant_config:
   time_step: 0.004

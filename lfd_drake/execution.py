@@ -45,7 +45,6 @@ imported when a backend needs them.
 
 from __future__ import annotations
 
-import argparse
 import base64
 import contextlib
 import dataclasses as dc
@@ -61,14 +60,13 @@ import traceback as tb_module
 import warnings
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypedDict, TypeVar, Unpack
 
 __all__ = [
     "BACKENDS",
     "Job",
     "JobResult",
-    "add_backend_arguments",
-    "backend_options",
+    "RunOptions",
     "backend_session",
     "choose_backend",
     "exit_on_sigterm",
@@ -551,6 +549,18 @@ def exit_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, _raise)
 
 
+class RunOptions(TypedDict, total=False):
+    """The keyword options of :func:`iter_jobs` and :func:`run_jobs` (documented
+    there; :meth:`lfd_drake.experiments.settings.Execution.execution` gives the
+    first three)."""
+
+    backend: str
+    workers: int
+    address: str | None
+    resume: str | os.PathLike[str] | None
+    progress: bool | str
+
+
 def iter_jobs(
     jobs: Sequence[Job],
     *,
@@ -560,8 +570,25 @@ def iter_jobs(
     resume: str | os.PathLike[str] | None = None,
     progress: bool | str = False,
 ) -> Iterator[JobResult]:
-    """:func:`run_jobs`, yielding each result as soon as it is there (journaled
-    ones first, then in completion order)."""
+    """Runs independent jobs, yielding each one's :class:`JobResult` as soon as it
+    is there (journaled ones first, then in completion order).
+
+    Args:
+        jobs: jobs with unique keys.
+        backend: ``serial``, ``local`` (loky processes) or ``ray``.
+        workers: processes (``local``); CPUs of the local Ray instance (``ray``
+            without ``address``; a cluster's own CPUs bound it otherwise).
+        address: ``ray`` only: ``"auto"`` or ``"HOST:PORT"`` of a running cluster;
+            None starts (and afterwards stops) a local instance.
+        resume: a journal file: finished jobs are appended as they finish; jobs
+            it holds as finished are not run again but returned from it; failed
+            ones run again.
+        progress: a tqdm bar on stderr (a string: its description).
+
+    A job that raises or whose worker dies comes back with ``error`` set; the
+    others are unaffected (module docstring). Raises ``ValueError`` / ``TypeError``
+    for bad arguments (duplicate keys, an unknown backend).
+    """
     from tqdm import tqdm
 
     backend = choose_backend(backend, int(workers), address)
@@ -624,84 +651,11 @@ def iter_jobs(
             journal.close()
 
 
-def run_jobs(
-    jobs: Sequence[Job],
-    *,
-    backend: str = "serial",
-    workers: int = 1,
-    address: str | None = None,
-    resume: str | os.PathLike[str] | None = None,
-    progress: bool | str = False,
-) -> list[JobResult]:
+def run_jobs(jobs: Sequence[Job], **options: Unpack[RunOptions]) -> list[JobResult]:
     """Runs independent jobs; one :class:`JobResult` per job, in the jobs' order.
 
-    Args:
-        jobs: jobs with unique keys.
-        backend: ``serial``, ``local`` (loky processes) or ``ray``.
-        workers: processes (``local``); CPUs of the local Ray instance (``ray``
-            without ``address``; a cluster's own CPUs bound it otherwise).
-        address: ``ray`` only: ``"auto"`` or ``"HOST:PORT"`` of a running cluster;
-            None starts (and afterwards stops) a local instance.
-        resume: a journal file: finished jobs are appended as they finish; jobs
-            it holds as finished are not run again but returned from it; failed
-            ones run again.
-        progress: a tqdm bar on stderr (a string: its description).
-
-    A job that raises or whose worker dies comes back with ``error`` set; the
-    others are unaffected (module docstring). Raises ``ValueError`` / ``TypeError``
-    for bad arguments (duplicate keys, an unknown backend).
+    The options (:class:`RunOptions`) and the handling of failures are those of
+    :func:`iter_jobs`, which this collects.
     """
-    by_key = {
-        r.key: r
-        for r in iter_jobs(
-            jobs,
-            backend=backend,
-            workers=workers,
-            address=address,
-            resume=resume,
-            progress=progress,
-        )
-    }
+    by_key = {r.key: r for r in iter_jobs(jobs, **options)}
     return [by_key[job.key] for job in jobs]
-
-
-# --------------------------------------------------------------------------- CLI
-
-
-def add_backend_arguments(
-    parser: argparse.ArgumentParser, *, default_workers: int = 1
-) -> None:
-    """Adds ``--backend serial|local|ray``, ``--workers N`` (alias ``--jobs``) and
-    ``--address auto|HOST:PORT`` to ``parser`` (see :func:`backend_options`)."""
-    g = parser.add_argument_group("parallel execution")
-    g.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default=None,
-        help="where jobs run (default: local if --workers > 1, ray with --address, "
-        "else serial)",
-    )
-    g.add_argument(
-        "--workers",
-        "--jobs",
-        dest="workers",
-        type=int,
-        default=default_workers,
-        metavar="N",
-        help=f"parallel worker processes (default {default_workers})",
-    )
-    g.add_argument(
-        "--address",
-        default=None,
-        metavar="auto|HOST:PORT",
-        help="ray: the cluster to connect to (default: start a local instance)",
-    )
-
-
-def backend_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``backend``, ``workers``, ``address`` for :func:`run_jobs` from the arguments
-    of :func:`add_backend_arguments`. Raises ``ValueError`` for a bad combination."""
-    workers = int(args.workers)
-    address = getattr(args, "address", None)
-    backend = choose_backend(getattr(args, "backend", None), workers, address)
-    return {"backend": backend, "workers": workers, "address": address}

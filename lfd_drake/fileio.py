@@ -1,6 +1,6 @@
 """Atomic file writes: the one place where lfd_drake writes a file safely.
 
-Everything the project saves (datasets aside, see :mod:`lfd_drake.data.dataset`) goes
+Everything the project saves (datasets aside, see :mod:`lfd_drake.data.store`) goes
 through :func:`atomic_open`: the data is written to a temporary file in the target's
 directory, flushed and fsync'ed, given the permissions a plain ``open`` would give
 (``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and

@@ -2,8 +2,8 @@
 
 Run from the repository root: ``python models/make_objects.py``. The files are
 generated so their numbers stay consistent with the geometry tables in
-``lfd_drake/scripted.py`` (``OBJECT_GEOMETRY``, ``DRAWER_GEOMETRY``), which the tests
-check against the parsed models. Every shape is an SDF ``<box>`` or ``<sphere>``
+``lfd_drake/sim/scripted.py`` (``OBJECT_GEOMETRY``, ``DRAWER_GEOMETRY``), which the
+tests check against the parsed models. Every shape is an SDF ``<box>`` or ``<sphere>``
 (the octagon is built from rotated boxes: four F x s strips at 0/45/90/135 deg
 cover a regular octagon of width F across flats and side s = F tan(22.5 deg)
 exactly).

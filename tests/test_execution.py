@@ -14,14 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfd_drake.execution import (
-    Job,
-    add_backend_arguments,
-    backend_options,
-    read_journal,
-    run_jobs,
-    worker_cache,
-)
+from lfd_drake.cli.options import EXECUTION_TITLE, add_options, from_args
+from lfd_drake.execution import Job, read_journal, run_jobs, worker_cache
+from lfd_drake.experiments.settings import Execution
 
 TESTS_DIR = str(Path(__file__).resolve().parent)
 
@@ -216,16 +211,24 @@ def test_bad_arguments_and_cli_options():
     with pytest.raises(ValueError, match="for the ray backend"):
         run_jobs([job], backend="local", address="auto")
 
+    # The command line's options (the Execution settings, as `lfd-drake record`
+    # declares them) choose the backend.
     parser = argparse.ArgumentParser()
-    add_backend_arguments(parser)
-    opts = backend_options(parser.parse_args(["--jobs", "2"]))
-    assert opts == {"backend": "local", "workers": 2, "address": None}
-    opts = backend_options(parser.parse_args([]))
-    assert opts == {"backend": "serial", "workers": 1, "address": None}
-    opts = backend_options(parser.parse_args(["--address", "auto"]))
+    add_options(parser, Execution, title=EXECUTION_TITLE, defaults=True)
+
+    def options(argv: list[str]) -> dict:
+        return from_args(Execution, parser.parse_args(argv)).execution()
+
+    assert options(["--jobs", "2"]) == {
+        "backend": "local",
+        "workers": 2,
+        "address": None,
+    }
+    assert options([]) == {"backend": "serial", "workers": 1, "address": None}
+    opts = options(["--address", "auto"])
     assert opts == {"backend": "ray", "workers": 1, "address": "auto"}
     with pytest.raises(ValueError, match="workers must be >= 1"):
-        backend_options(parser.parse_args(["--workers", "0"]))
+        options(["--workers", "0"])
 
 
 _SIGTERM_SCRIPT = """

@@ -336,6 +336,35 @@ def test_rerun_skips_and_repairs_torn_line(base_run, data_dir, tmp_path):
     assert new[k]["accuracy"] == old[k]["accuracy"]  # deterministic recompute
 
 
+def test_records_older_than_the_contrastive_margin_read_as_literal(
+    base_run, data_dir, tmp_path
+):
+    """Records stored before ``contrastive_margin`` existed lack it in their
+    settings: they were computed with the literal hinge, are reused by a literal
+    run and refused, naming the option, by a run of the new default."""
+    out0, _ = base_run
+    out = tmp_path / "out"
+    shutil.copytree(out0, out)
+    recs = _lines(out / RESULTS_FILE)
+    assert {r["settings"]["contrastive_margin"] for r in recs} == {"relative"}
+    assert all("contrastive_active_fraction" in r for r in recs)
+    for r in recs:
+        del r["settings"]["contrastive_margin"], r["contrastive_active_fraction"]
+    (out / RESULTS_FILE).write_text("".join(json.dumps(r) + "\n" for r in recs))
+    kw = dict(
+        methods="ours,pca", seeds=2, out=out, epochs=EPOCHS, eval_every=EVAL_EVERY,
+        plots=False, **HMM,
+    )  # fmt: skip
+    s = _monitoring(data_dir, contrastive_margin="literal", **kw)
+    assert s["run"]["computed"] == 0 and s["run"]["skipped"] == 8
+    assert s["settings"]["contrastive_margin"] == "literal"
+    # Old records have no fraction: "-" in the table, None in the summary.
+    cell = s["per_task"]["box1_open_keyframe"]["ours"]
+    assert cell["contrastive_active_fraction"] is None
+    with pytest.raises(ValueError, match=r"differing in \['contrastive_margin'\]"):
+        _monitoring(data_dir, **kw)
+
+
 def test_jobs_do_not_change_results(base_run, data_dir, tmp_path):
     out0, _ = base_run
     _monitoring(

@@ -1,4 +1,4 @@
-"""Tests of the Drake-free perception geometry (numbers, seeded, no mocks)."""
+"""Tests of the Drake-free perception geometry and object pose (seeded, no mocks)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from lfd_drake.perception import geometry as g
+from lfd_drake.perception import pose as op
 from lfd_drake.perception import shapes
 
 
@@ -22,8 +23,8 @@ def _table(rng: np.random.Generator, n: int, height: float = 0.0) -> np.ndarray:
 def _world_box(yaw: float, xy, lid: float, seed: int, view=shapes.DEFAULT_VIEWPOINT):
     """A lid box cloud placed in the world at (xy, yaw); also its X_WO."""
     P_O = shapes.lid_box_cloud(seed, lid_angle=lid, viewpoint=view, n_points=3000)
-    X_WO = g.yaw_to_X_WO(xy[0], xy[1], yaw)
-    return g.from_object_frame(P_O, X_WO), X_WO
+    X_WO = op.yaw_to_X_WO(xy[0], xy[1], yaw)
+    return op.from_object_frame(P_O, X_WO), X_WO
 
 
 # ---------------------------------------------------------------------- basics
@@ -251,7 +252,7 @@ def test_min_area_rectangle_exact_corners(yaw):
     rng = np.random.default_rng(10)
     inside = rng.uniform(-0.5, 0.5, (50, 2)) * [a, b]
     pts = np.concatenate([corners, inside]) @ R.T + c
-    rect = g.min_area_rectangle(pts)
+    rect = op.min_area_rectangle(pts)
     _check_rectangle(rect, c, (a, b), yaw, 1e-6, np.degrees(1e-6))
     assert rect.size[0] * rect.size[1] == pytest.approx(a * b, abs=1e-9)
     if abs(np.sin(2 * yaw)) > 1e-3:  # away from the 0 / pi/2 wrap: the labels too
@@ -262,7 +263,7 @@ def test_min_area_rectangle_exact_corners(yaw):
 
 def test_min_area_rectangle_degenerate_input():
     line = np.c_[np.linspace(0, 1, 5), 2 * np.linspace(0, 1, 5)]
-    rect = g.min_area_rectangle(line)
+    rect = op.min_area_rectangle(line)
     assert rect.size.min() == pytest.approx(0.0, abs=1e-12)
     assert rect.size.max() == pytest.approx(np.sqrt(5), abs=1e-9)
     np.testing.assert_allclose(rect.centre, [0.5, 1.0], atol=1e-12)
@@ -286,13 +287,13 @@ def test_min_area_rectangle_noisy_box_surfaces(seed, noise, quantile):
         n_points=3000,
         noise=noise,
     )
-    rect = g.min_area_rectangle(P[:, :2], quantile=quantile)
+    rect = op.min_area_rectangle(P[:, :2], quantile=quantile)
     _check_rectangle(rect, off, dims[:2], yaw, 0.01, 3.0)
 
 
 def test_footprint_height_ignores_open_lid():
     P, _ = _world_box(np.pi, (0.5, 0.0), 2.0, seed=11)
-    h = g.footprint_height(P, 0.0)
+    h = op.footprint_height(P, 0.0)
     assert 0.12 <= h <= 0.14  # body top at 0.125 m, lid reaching 0.34 m
     assert P[:, 2].max() > 0.3
 
@@ -310,15 +311,15 @@ def test_object_pose_consistent_for_closed_and_open_lid(delta):
         P = np.concatenate([P, _table(np.random.default_rng(k), 5000)])
         obj, _ = g.segment_object(P, 0.0, cluster_radius=0.025, prior_xy=(0.5, 0.0))
         # anchored on the hinge-side edge with box1's body depth: within 1 cm
-        pose = g.object_pose_from_points(obj, table_height=0.0, body_depth=0.2)
+        pose = op.object_pose_from_points(obj, table_height=0.0, body_depth=0.2)
         assert np.degrees(_angle_diff(pose.yaw, yaw_true)) < 3.0, lid
         assert np.linalg.norm([pose.x - xy[0], pose.y - xy[1]]) < 0.01, lid
         assert -np.pi < pose.yaw <= np.pi
-        np.testing.assert_allclose(pose.X_WO, g.yaw_to_X_WO(pose.x, pose.y, pose.yaw))
+        np.testing.assert_allclose(pose.X_WO, op.yaw_to_X_WO(pose.x, pose.y, pose.yaw))
         assert 0.19 < pose.size[0] < 0.25 and 0.29 < pose.size[1] < 0.33
         yaws.append(pose.yaw)
         # footprint centre: off by at most half the closed lid's front overhang
-        plain = g.object_pose_from_points(obj, table_height=0.0)
+        plain = op.object_pose_from_points(obj, table_height=0.0)
         assert plain.yaw == pose.yaw
         assert np.linalg.norm([plain.x - xy[0], plain.y - xy[1]]) < 0.025, lid
     spread = max(_angle_diff(a, yaws[0]) for a in yaws)
@@ -333,30 +334,30 @@ def test_object_pose_station_layout_with_yaw_prior():
         xy = np.array([rng.uniform(0.48, 0.52), rng.uniform(-0.04, 0.04)])
         yaw_true = np.deg2rad(rng.uniform(82.0, 98.0))
         lid = [0.0, 2.0][k % 2]
-        X_WO = g.yaw_to_X_WO(xy[0], xy[1], yaw_true)
-        view = g.to_object_frame(camera_W[None], X_WO)[0]
+        X_WO = op.yaw_to_X_WO(xy[0], xy[1], yaw_true)
+        view = op.to_object_frame(camera_W[None], X_WO)[0]
         P_O = shapes.lid_box_cloud(k, lid_angle=lid, viewpoint=view, n_points=4000)
-        P = g.from_object_frame(P_O, X_WO)
-        pose = g.object_pose_from_points(P, 0.0, yaw_prior=np.pi / 2, body_depth=0.2)
+        P = op.from_object_frame(P_O, X_WO)
+        pose = op.object_pose_from_points(P, 0.0, yaw_prior=np.pi / 2, body_depth=0.2)
         assert np.degrees(_angle_diff(pose.yaw, yaw_true)) < 3.0
         assert np.linalg.norm([pose.x - xy[0], pose.y - xy[1]]) < 0.01
         with pytest.warns(UserWarning, match="yaw_prior"):
-            g.object_pose_from_points(P, 0.0)  # the base rule is ambiguous here
+            op.object_pose_from_points(P, 0.0)  # the base rule is ambiguous here
 
 
 def test_object_pose_sign_rules():
     """A box turned around: the base rule gives the away frame, a prior fixes it."""
     yaw_true = np.pi + 0.2  # x_O (lip -> hinge) points toward the base
     P, _ = _world_box(yaw_true, (0.5, 0.0), 2.0, seed=12)
-    pose = g.object_pose_from_points(P, 0.0)
+    pose = op.object_pose_from_points(P, 0.0)
     assert np.degrees(_angle_diff(pose.yaw, yaw_true + np.pi)) < 3.0
-    pose = g.object_pose_from_points(P, 0.0, yaw_prior=np.pi)
+    pose = op.object_pose_from_points(P, 0.0, yaw_prior=np.pi)
     assert np.degrees(_angle_diff(pose.yaw, yaw_true)) < 3.0
     hint = np.array([np.cos(yaw_true), np.sin(yaw_true)])  # lip -> hinge
-    pose = g.object_pose_from_points(P, 0.0, hinge_hint=hint, yaw_prior=0.0)
+    pose = op.object_pose_from_points(P, 0.0, hinge_hint=hint, yaw_prior=0.0)
     assert np.degrees(_angle_diff(pose.yaw, yaw_true)) < 3.0
     # long_axis="x": x_O along the long (0.3 m) side instead
-    pose = g.object_pose_from_points(P, 0.0, long_axis="x", yaw_prior=yaw_true + 1.57)
+    pose = op.object_pose_from_points(P, 0.0, long_axis="x", yaw_prior=yaw_true + 1.57)
     assert np.degrees(_angle_diff(pose.yaw, yaw_true + np.pi / 2)) < 3.0
     assert pose.size[0] > pose.size[1]
 
@@ -364,11 +365,11 @@ def test_object_pose_sign_rules():
 def test_object_frame_round_trip():
     rng = np.random.default_rng(13)
     P = rng.normal(size=(100, 3))
-    X_WO = g.yaw_to_X_WO(0.3, -0.2, 2.1, table_height=0.05)
-    P_O = g.to_object_frame(P, X_WO)
-    np.testing.assert_allclose(g.from_object_frame(P_O, X_WO), P, atol=1e-12)
+    X_WO = op.yaw_to_X_WO(0.3, -0.2, 2.1, table_height=0.05)
+    P_O = op.to_object_frame(P, X_WO)
+    np.testing.assert_allclose(op.from_object_frame(P_O, X_WO), P, atol=1e-12)
     np.testing.assert_allclose(
-        g.to_object_frame(X_WO[:3, 3][None], X_WO), 0, atol=1e-12
+        op.to_object_frame(X_WO[:3, 3][None], X_WO), 0, atol=1e-12
     )
 
 
@@ -385,19 +386,19 @@ def _random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
 def test_pose_action_round_trip_and_sign():
     rng = np.random.default_rng(14)
     X = _random_poses(rng, 200)
-    A = g.pose_to_action(X)
+    A = op.pose_to_action(X)
     assert A.shape == (200, 7)
     assert np.all(A[:, 3] >= 0)
     np.testing.assert_allclose(np.linalg.norm(A[:, 3:], axis=1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(g.action_to_pose(A), X, atol=1e-10)
-    a = g.pose_to_action(X[0])
+    np.testing.assert_allclose(op.action_to_pose(A), X, atol=1e-10)
+    a = op.pose_to_action(X[0])
     assert a.shape == (7,)
-    np.testing.assert_allclose(g.action_to_pose(a), X[0], atol=1e-10)
-    np.testing.assert_allclose(g.pose_to_action(np.eye(4)), [0, 0, 0, 1, 0, 0, 0])
+    np.testing.assert_allclose(op.action_to_pose(a), X[0], atol=1e-10)
+    np.testing.assert_allclose(op.pose_to_action(np.eye(4)), [0, 0, 0, 1, 0, 0, 0])
     # an unnormalised, negated quaternion gives the same pose
     b = a.copy()
     b[3:] *= -3.0
-    np.testing.assert_allclose(g.action_to_pose(b), X[0], atol=1e-10)
+    np.testing.assert_allclose(op.action_to_pose(b), X[0], atol=1e-10)
 
 
 def test_hand_down_trajectory_continuity_with_reference():
@@ -408,11 +409,11 @@ def test_hand_down_trajectory_continuity_with_reference():
     R = Rotation.from_euler("z", 0.3) * Rotation.from_euler("x", (np.pi + t)[:, None])
     X = np.tile(np.eye(4), (len(t), 1, 1))
     X[:, :3, :3] = R.as_matrix()
-    jumps_w = np.abs(np.diff(g.pose_to_action(X)[:, 3:], axis=0)).max()
-    A = g.pose_to_action(X, q_ref=[0, 1, 0, 0])
-    np.testing.assert_allclose(g.action_to_pose(A), X, atol=1e-10)
+    jumps_w = np.abs(np.diff(op.pose_to_action(X)[:, 3:], axis=0)).max()
+    A = op.pose_to_action(X, q_ref=[0, 1, 0, 0])
+    np.testing.assert_allclose(op.action_to_pose(A), X, atol=1e-10)
     jumps_ref = np.abs(np.diff(A[:, 3:], axis=0)).max()
     assert jumps_w > 1.0  # qw >= 0 flips the quaternion where the tilt changes sign
     assert jumps_ref < 0.02
-    Q = g.make_quaternions_continuous(g.pose_to_action(X)[:, 3:])
+    Q = op.make_quaternions_continuous(op.pose_to_action(X)[:, 3:])
     assert np.abs(np.diff(Q, axis=0)).max() < 0.02

@@ -24,10 +24,7 @@ torch.set_num_threads(1)
 
 
 def _untrained_pcae() -> PcaeFeatures:
-    pcae = PcaeFeatures()
-    pcae.model_ = pcae._build(0)
-    pcae.model_.eval()
-    return pcae
+    return PcaeFeatures.untrained(0)
 
 
 @pytest.fixture(scope="module", params=["box1", "box2"])
@@ -165,8 +162,7 @@ def test_shipped_pcae_weights_load_and_check_their_architecture(tmp_path):
     assert DEFAULT_PCAE_WEIGHTS.is_file(), f"{DEFAULT_PCAE_WEIGHTS} is missing"
     pcae = LoadPcae()
     assert pcae.n_points == 2048 and pcae.code_dim == 128
-    small = PcaeFeatures(n_points=256)
-    small.model_ = small._build(0)
+    small = PcaeFeatures.untrained(0, n_points=256)
     path = small.save(tmp_path / "small.npz", encoder_only=True)
     with pytest.raises(ValueError, match=r"small\.npz.*n_points"):
         PcaeFeatures().load(path, encoder_only=True)

@@ -31,8 +31,7 @@ OPEN_RAD, CLOSE_RAD, MOVED_M = 1.5, 0.15, 0.02
 def pcae_file(tmp_path_factory):
     if DEFAULT_PCAE_WEIGHTS.exists():
         return None  # the shipped weights
-    pcae = PcaeFeatures()
-    pcae.model_ = pcae._build(0)
+    pcae = PcaeFeatures.untrained(0)
     return str(
         pcae.save(tmp_path_factory.mktemp("pcae") / "enc.npz", encoder_only=True)
     )
@@ -241,8 +240,11 @@ def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
     assert len(JobsFromSpec(LoadRecordableSpec(dataset_spec_file("small")))) == 64
 
 
-def test_dataset_build_records_resumes_and_keeps_its_definition(tmp_path, pcae_file):
+def test_dataset_build_records_resumes_and_keeps_its_definition(
+    tmp_path, pcae_file, capsys
+):
     from lfd_drake.cli import main
+    from lfd_drake.resources import dataset_spec_file
 
     spec = tmp_path / "tiny.yaml"
     spec.write_text(
@@ -267,3 +269,9 @@ def test_dataset_build_records_resumes_and_keeps_its_definition(tmp_path, pcae_f
     other = tmp_path / "other.yaml"
     other.write_text(spec.read_text().replace("seed: 5", "seed: 6"))
     assert main(["dataset", "build", str(other), "--out", str(out), *pcae]) == 2
+    # SPEC may be a packaged definition's name (here refused as another one).
+    capsys.readouterr()
+    assert main(["dataset", "build", "small", "--out", str(out), *pcae]) == 2
+    assert f"than {dataset_spec_file('small')}" in capsys.readouterr().err
+    assert main(["dataset", "build", "nosuch", "--out", str(out), *pcae]) == 2
+    assert "known: small, standard" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -11,9 +13,14 @@ from lfd_drake.learning.baselines import (
     UmapRepresentation,
     make_representation,
 )
+from lfd_drake.learning.pipeline_settings import (
+    CONTRASTIVE_MARGINS as SETTINGS_CONTRASTIVE_MARGINS,
+)
+from lfd_drake.learning.pipeline_settings import GoalModelSettings
 from lfd_drake.learning.representation import ThesisModel
 from lfd_drake.learning.thesis_network import (
     ABLATIONS,
+    CONTRASTIVE_MARGINS,
     ThesisModelConfig,
     ThesisNetwork,
     pad_demos,
@@ -208,25 +215,62 @@ def test_contrastive_hinge() -> None:
     assert l_shuf == pytest.approx(hand_shuf, rel=1e-10)
     l_total = float(total_loss_terms(net, batch, cfg)["L_total"])
 
+    # The literal hinge of eq. 4.2 (absolute margin).
     # Shuffled loss above the margin: hinge inactive.
-    cfg_lo = tiny_config(margin=0.5 * l_shuf)
+    cfg_lo = tiny_config(contrastive_margin="literal", margin=0.5 * l_shuf)
     out = thesis_losses(net, batch, cfg_lo, shuffled=shuffled)
     assert float(out["L_C"]) == 0.0
     assert float(out["L_final"]) == pytest.approx(l_total, rel=1e-12)
     # Below the margin: L_C = margin - L_total(B_shuffled).
-    cfg_hi = tiny_config(margin=2.0 * l_shuf)
+    cfg_hi = tiny_config(contrastive_margin="literal", margin=2.0 * l_shuf)
     out = thesis_losses(net, batch, cfg_hi, shuffled=shuffled)
     assert float(out["L_total_shuffled"]) == pytest.approx(l_shuf, rel=1e-12)
     assert float(out["L_C"]) == pytest.approx(l_shuf, rel=1e-10)  # 2 L - L
+    assert float(out["L_C_active"]) == 1.0
     assert float(out["L_final"]) == pytest.approx(l_total + l_shuf, rel=1e-10)
     # Off: no contrastive term at all.
     out = thesis_losses(net, batch, tiny_config(margin=1e9, contrastive=False))
-    assert float(out["L_C"]) == 0.0
+    assert float(out["L_C"]) == 0.0 and float(out["L_C_active"]) == 0.0
+
+
+def test_relative_hinge_margin_is_the_ordered_loss_without_its_gradient() -> None:
+    cfg = tiny_config(dropout=0.0)
+    assert cfg.contrastive_margin == "relative" and cfg.relative_margin == 1.0
+    net = tiny_net(cfg)
+    demos = tiny_demos()
+    batch = pad_demos(demos, dtype=torch.float64)
+    shuffled = pad_demos(
+        [(x[::-1].copy(), a[::-1].copy()) for x, a in demos], torch.float64
+    )
+    with torch.no_grad():
+        l_total = float(total_loss_terms(net, batch, cfg)["L_total"])
+        l_shuf = float(total_loss_terms(net, shuffled, cfg)["L_total"])
+    # m below / above the ratio of the shuffled to the ordered loss.
+    for m in (0.5 * l_shuf / l_total, 2.0 * l_shuf / l_total):
+        out = thesis_losses(
+            net, batch, tiny_config(relative_margin=m), shuffled=shuffled
+        )
+        want = max(0.0, m * l_total - l_shuf)
+        assert float(out["L_C"].detach()) == pytest.approx(want, rel=1e-10, abs=1e-12)
+        assert float(out["L_C_active"]) == float(want > 0)
+    # Active: L_C's gradient is -grad L_total(B_shuffled) (the margin is constant).
+    cfg_hi = tiny_config(relative_margin=2.0 * l_shuf / l_total)
+    params = list(net.parameters())
+    out = thesis_losses(net, batch, cfg_hi, shuffled=shuffled)
+    g_c = torch.autograd.grad(out["L_C"], params, allow_unused=True)
+    g_s = torch.autograd.grad(
+        total_loss_terms(net, shuffled, cfg_hi)["L_total"], params, allow_unused=True
+    )
+    for gc, gs in zip(g_c, g_s, strict=True):
+        if gs is None:
+            assert gc is None or torch.all(gc == 0)
+        else:
+            torch.testing.assert_close(gc, -gs)
 
 
 @torch.no_grad()
 def test_default_shuffle_is_seeded() -> None:
-    cfg = tiny_config(margin=1e6)
+    cfg = tiny_config(contrastive_margin="literal", margin=1e6)
     net = tiny_net(cfg)
     batch = pad_demos(tiny_demos(lengths=(5, 7)), dtype=torch.float64)
     a = thesis_losses(net, batch, cfg, generator=torch.Generator().manual_seed(7))
@@ -240,6 +284,7 @@ def test_config_modes_and_ablations() -> None:
     kf = ThesisModelConfig.for_mode("keyframe")
     ct = ThesisModelConfig.for_mode("continuous", epochs=7)
     assert (kf.alpha, kf.contrastive, kf.margin, kf.dropout) == (4.0, True, 0.01, 0.5)
+    assert (kf.contrastive_margin, kf.relative_margin) == ("relative", 1.0)
     assert (ct.alpha, ct.contrastive, ct.epochs) == (1.0, False, 7)
     assert (kf.lr, kf.weight_decay, kf.epochs, kf.beta, kf.gamma) == (
         1e-3,
@@ -256,6 +301,89 @@ def test_config_modes_and_ablations() -> None:
         ThesisModelConfig.for_ablation("no_everything")
     with pytest.raises(ValueError, match="no loss"):
         ThesisModelConfig(use_nsp=False, use_decoder=False)
+
+
+def test_contrastive_margin_validation_and_legacy_files() -> None:
+    with pytest.raises(ValueError, match="contrastive_margin"):
+        ThesisModelConfig(contrastive_margin="absolute")
+    with pytest.raises(ValueError, match="contrastive_margin"):
+        ThesisModelConfig.for_mode("keyframe", contrastive_margin="")
+    with pytest.raises(ValueError, match="contrastive_margin"):
+        ThesisModel(ThesisModelConfig(), contrastive_margin="Relative")
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="relative_margin"):
+            ThesisModelConfig(relative_margin=bad)
+    with pytest.raises(ValueError, match="contrastive_margin"):
+        GoalModelSettings(contrastive_margin="absolute")
+    assert CONTRASTIVE_MARGINS == SETTINGS_CONTRASTIVE_MARGINS
+    assert (
+        GoalModelSettings().contrastive_margin == ThesisModelConfig().contrastive_margin
+    )
+    # A config stored before the option existed was trained with the literal hinge.
+    stored = json.loads(ThesisModelConfig().to_json())
+    del stored["contrastive_margin"], stored["relative_margin"]
+    assert ThesisModelConfig.from_dict(stored).contrastive_margin == "literal"
+    assert (
+        ThesisModelConfig.from_dict(json.loads(ThesisModelConfig().to_json()))
+        == ThesisModelConfig()
+    )
+
+
+def _order_free_demos() -> list:
+    """Frames of i.i.d. noise: the shuffled order is as predictable as the true one,
+    and after standardization a shuffled batch costs far more than 0.01."""
+    rng = np.random.default_rng(0)
+    return [(rng.normal(size=(5, 8)), rng.normal(size=(5, 7))) for _ in range(6)]
+
+
+def test_contrastive_active_fraction_literal_vs_relative() -> None:
+    demos = _order_free_demos()
+    kw = dict(epochs=10, seed=1, latent_dim=2)
+    lit = ThesisModel(
+        ThesisModelConfig.for_mode("keyframe", contrastive_margin="literal", **kw)
+    ).fit(demos)
+    assert lit.losses(demos)["L_total_shuffled"] > 100 * lit.config.margin
+    assert [t["L_C_active"] for t in lit.history_terms_] == [0.0] * 10
+    assert lit.contrastive_active_fraction_ == 0.0
+    rel = ThesisModel(ThesisModelConfig.for_mode("keyframe", **kw)).fit(demos)
+    fractions = [t["L_C_active"] for t in rel.history_terms_]
+    assert len(fractions) == 10 and all(0.0 <= f <= 1.0 for f in fractions)
+    assert rel.contrastive_active_fraction_ == pytest.approx(np.mean(fractions))
+    assert rel.contrastive_active_fraction_ > 0.0
+
+
+# L_final per epoch of ThesisModelConfig.for_mode("continuous", epochs=6, seed=2)
+# on progress_demos(4, seed=1, t_range=(8, 12)), computed by the code before the
+# contrastive margin option existed (torch float32, one thread).
+_CONTINUOUS_HISTORY = [
+    16.33041763305664,
+    15.996831893920898,
+    15.897956848144531,
+    15.692895889282227,
+    15.449258804321289,
+    15.373976707458496,
+]
+
+
+@pytest.mark.parametrize("margin", CONTRASTIVE_MARGINS)
+def test_continuous_fit_does_not_depend_on_the_contrastive_margin(margin) -> None:
+    demos = progress_demos(4, seed=1, t_range=(8, 12))
+    cfg = ThesisModelConfig.for_mode(
+        "continuous", epochs=6, seed=2, contrastive_margin=margin
+    )
+    m = ThesisModel(cfg).fit(demos)
+    assert m.history_ == pytest.approx(_CONTINUOUS_HISTORY, rel=1e-5)
+    assert all(t["L_C"] == 0.0 and t["L_C_active"] == 0.0 for t in m.history_terms_)
+    assert m.contrastive_active_fraction_ is None
+    # Exactly the fit with the contrastive term switched off in the other variant.
+    other = "literal" if margin == "relative" else "relative"
+    ref = ThesisModel(
+        ThesisModelConfig.for_mode(
+            "continuous", epochs=6, seed=2, contrastive_margin=other
+        )
+    ).fit(demos)
+    assert m.history_ == ref.history_
+    np.testing.assert_array_equal(m.transform(demos[0][0]), ref.transform(demos[0][0]))
 
 
 # --------------------------------------------------------------------------- training

@@ -256,6 +256,7 @@ def test_experiment_rl_is_registered_and_parses():
     from lfd_drake.cli.rl_commands import rl_settings
     from lfd_drake.experiments.reinforcement_report import format_table, summarize
     from lfd_drake.experiments.settings import RlSettings
+    from lfd_drake.resources import ResourceError, scenario_file
 
     args = build_parser().parse_args(
         [
@@ -281,6 +282,14 @@ def test_experiment_rl_is_registered_and_parses():
     assert (s.skill, s.mode, s.n_episodes, s.n_rollouts) == ("close", "keyframe", 3, 5)
     assert s == RlSettings.quick(skill="close", mode="keyframe", n_episodes=3)
     assert RlSettings().n_episodes == 5 and RlSettings().n_rollouts == 6
+    # --scenario: a packaged name or a file, both as the packaged file's path.
+    packaged = str(scenario_file("box1_fast"))
+    for given in ("box1_fast", packaged):
+        argv = ["experiment", "rl", "--out", "/tmp/x", "--scenario", given]
+        assert rl_settings(build_parser().parse_args(argv)).scenario_file == packaged
+    bad = ["experiment", "rl", "--out", "/tmp/x", "--scenario", "box9"]
+    with pytest.raises(ResourceError, match="box9.*known: box1"):
+        rl_settings(build_parser().parse_args(bad))
     recs = [
         {
             "method": "ours",

@@ -5,6 +5,7 @@ mode (its rollouts render only at the keyframes)."""
 
 from __future__ import annotations
 
+import dataclasses as dc
 import json
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 
 from lfd_drake.experiments import reinforcement as rx
 from lfd_drake.experiments import reinforcement_report as report
-from lfd_drake.experiments.settings import RlRun, RlSettings
+from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_stored_settings
 
 pytestmark = pytest.mark.slow
 
@@ -138,3 +139,18 @@ def test_rerun_skips_the_finished_run(rl_run):
     assert (out / rx.RESULTS_FILE).read_text() == before
     assert again["errors"] == []
     assert again["methods"] == summary["methods"]
+
+
+def test_runs_stored_before_the_hinge_option_count_as_literal():
+    # A run's stored settings from before ``contrastive_margin`` existed were
+    # computed with eq. 4.2's literal margin: reused under ``literal``, refused
+    # under today's default.
+    literal = dc.asdict(RlSettings(mode="keyframe", contrastive_margin="literal"))
+    old = {k: v for k, v in literal.items() if k != "contrastive_margin"}
+    assert upgrade_stored_settings(old) == literal
+    assert upgrade_stored_settings(old) != dc.asdict(RlSettings(mode="keyframe"))
+    assert RlSettings().goal_model().contrastive_margin == "relative"
+    assert (
+        RlSettings(contrastive_margin="literal").goal_model().contrastive_margin
+        == "literal"
+    )

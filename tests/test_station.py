@@ -66,7 +66,8 @@ def test_offline_panda_is_actuated_and_filtered(tmp_path):
     assert plant.num_actuators() == 9 and plant.num_positions() == 9
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, np.r_[HOME_Q, 0.0, 0.0])
-    # NOTES.md: panda_link8 at about [0.307, 0, 0.590] at home.
+    # Forward kinematics of Franka's modified-DH table: panda_link8 at about
+    # [0.307, 0, 0.590] at home.
     p = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName("panda_link8"))
     np.testing.assert_allclose(p.translation(), [0.307, 0.0, 0.590], atol=2e-3)
 

@@ -161,13 +161,15 @@ def test_settings_are_the_monitoring_settings_plus_the_transfer_arms():
     assert st.monitoring() == MonitoringSettings(
         epochs=60, eval_every=20, val_hmm_restarts=1
     )
-    # The stored form every record carries (and a re-run compares) is unchanged.
+    # The stored form every record carries (and a re-run compares).
     assert TransferSettings().to_dict() == {
         "epochs": 400,
         "eval_every": 50,
         "latent_dim": 8,
         "hmm_restarts": 3,
         "val_hmm_restarts": None,
+        # Added with the relative hinge margin (records without it: "literal").
+        "contrastive_margin": "relative",
         "only_agreeing": False,
         "lr_scale": 0.2,
         "split": [0.5, 0.25, 0.25],

@@ -6,8 +6,11 @@ One parser root (:func:`build_parser`); every command is registered the same way
 imported when the command runs, so that ``lfd-drake --help`` imports no torch or
 Drake). The commands:
 
-- :mod:`lfd_drake.cli.commands`: ``render``, ``replay``, ``bench``,
-  ``pretrain-pcae``, ``record``, ``dataset summary | build | plot | features``;
+- :mod:`lfd_drake.cli.commands`: ``render``, ``replay``, ``bench`` (options of
+  render and bench derived from :mod:`lfd_drake.tools.settings`; handlers in
+  :mod:`lfd_drake.cli.tool_commands`), ``pretrain-pcae``, ``record``, ``dataset
+  summary | build | plot | features`` (handlers in
+  :mod:`lfd_drake.cli.dataset_commands`);
 - :mod:`lfd_drake.cli.experiments`: ``experiment monitoring | transfer | rl |
   fig6-3 | reward-ranking`` (options derived from the settings dataclasses of
   :mod:`lfd_drake.experiments.settings`) and ``scenario open-box | close-box``

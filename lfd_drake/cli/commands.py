@@ -1,8 +1,12 @@
 """The parsers of the tool and data commands: ``render``, ``replay``, ``bench``,
 ``pretrain-pcae``, ``record`` and ``dataset summary | build | plot | features``.
 
-Cheap to import: the handlers (``"module:function"``, see
-:func:`lfd_drake.cli.options.add_command`) are imported when their command runs.
+Each command is the function that adds its options, decorated with its name and
+handler (:func:`lfd_drake.cli.options.command`); its docstring is the command's
+help. ``render`` and ``bench`` take their options from
+:mod:`lfd_drake.tools.settings`. Cheap to import: the handlers (``"module:function"``,
+see :func:`lfd_drake.cli.options.add_command`) are imported when their command
+runs.
 """
 
 from __future__ import annotations
@@ -10,59 +14,51 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from lfd_drake.cli.options import EXECUTION_TITLE, add_command, add_options
+from lfd_drake.cli.options import EXECUTION_TITLE, add_commands, add_options, command
 from lfd_drake.experiments.settings import FEATURES, MODES, Execution
-from lfd_drake.resources import ResourceError, scenario_file
+from lfd_drake.tools.settings import BENCHMARKS, BenchSettings, RenderSettings
 
-__all__ = ["add_data_commands", "add_tool_commands"]
+__all__ = ["add_data_commands", "add_tool_commands", "opening"]
 
-#: Help of the ``--scenario`` options.
-SCENARIO_HELP = "packaged scenario name (box1, box1_fast, ...) or a scenario file"
-#: Where the dataset commands' handlers are.
+#: Where the handlers are.
+TOOLS = "lfd_drake.cli.tool_commands"
+PRETRAIN = "lfd_drake.tools.pretrain"
 DATASET = "lfd_drake.cli.dataset_commands"
+#: Help of the ``--pcae`` options of the dataset commands.
+PCAE_HELP = "PCAE weights: a file, or task | generic (default: task)"
 
 
-def scenario_path(name: str) -> str:
-    """``--scenario``: a packaged scenario name or a file, as a file path."""
+def opening(text: str) -> tuple[str, float]:
+    """``--opening NAME=VALUE``: the object's name and its initial opening."""
+    name, _, value = text.partition("=")
     try:
-        return str(scenario_file(name))
-    except ResourceError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expects NAME=VALUE with a number, got '{text}'"
+        ) from None
 
 
-def _add_render(sub: Any) -> None:
-    p = add_command(
-        sub,
-        "render",
-        "lfd_drake.tools.render:render_main",
-        help="write the camera's RGB, depth and label images",
-    )
-    p.add_argument("--scenario", default="box1", type=scenario_path, help=SCENARIO_HELP)
-    p.add_argument("--data", default=None, help="inline YAML layered over the file")
-    p.add_argument("--out", required=True, help="PNG to write")
-    p.add_argument("--camera", default="camera")
-    p.add_argument("--seed", type=int, default=0)
+@command("render", f"{TOOLS}:render_main")
+def _render(p: argparse.ArgumentParser) -> None:
+    """write the camera's RGB, depth and label images"""
+    add_options(p, RenderSettings)
     p.add_argument(
-        "--opening", action="append", help="NAME=VALUE initial opening, repeatable"
-    )
-    p.add_argument(
-        "--segmentation",
-        action="store_true",
-        help="overlay the segmented object and its bounding box",
+        "--opening",
+        action="append",
+        type=opening,
+        metavar="NAME=VALUE",
+        help="initial opening of an object, repeatable",
     )
 
 
-def _add_replay(sub: Any) -> None:
-    p = add_command(
-        sub,
-        "replay",
-        "lfd_drake.sim.replay:replay_main",
-        help="replay a saved trajectory in Meshcat",
-    )
+@command("replay", f"{TOOLS}:replay_main")
+def _replay(p: argparse.ArgumentParser) -> None:
+    """replay a saved trajectory in Meshcat"""
     p.add_argument("file", nargs="?", help="trajectory .npz (omit with --list)")
     p.add_argument("--list", metavar="DIR", help="list trajectory files under DIR")
     p.add_argument("--html", metavar="OUT", help="write a self-contained HTML replay")
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT")
     p.add_argument(
         "--wait",
         type=float,
@@ -72,62 +68,17 @@ def _add_replay(sub: Any) -> None:
     )
 
 
-def _add_bench(sub: Any) -> None:
-    p = add_command(
-        sub,
-        "bench",
-        "lfd_drake.tools.bench:bench_main",
-        help="benchmarks (JSON with --json)",
-    )
-    p.add_argument("what", choices=["station", "perception", "rollouts", "train"])
-    p.add_argument("--scenario", default="box1", type=scenario_path, help=SCENARIO_HELP)
-    p.add_argument("--seconds", type=float, default=5.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--views", type=int, default=16, help="perception: views each")
-    p.add_argument(
-        "--pcae", default=None, help="perception: PCAE weights file, or task | generic"
-    )
-    p.add_argument(
-        "--objects",
-        default="box1,box2",
-        help="perception: objects (their diagrams/NAME.scenario.yaml), e.g. "
-        "box1,box2,sqr1,oct1,drawer",
-    )
-    p.add_argument(
-        "--cores",
-        type=int,
-        default=None,
-        help="pin to this many cores (0: no pinning; default 1, rollouts: 0)",
-    )
-    g = p.add_argument_group("rollouts / train")
-    g.add_argument("--workers", default="1,2", help="rollouts: worker counts, 1,2")
-    g.add_argument("--backend", choices=["local", "ray"], default="local")
-    g.add_argument("--address", default=None, help="ray: auto or HOST:PORT")
-    g.add_argument("--rollouts", type=int, default=8, help="rollouts per count")
-    g.add_argument("--method", default="ours", help="rollouts: goal model")
-    g.add_argument("--data", default=None, help="dataset dir (default data/standard)")
-    g.add_argument("--demos", type=int, default=None, help="3 rollouts, 20 train")
-    g.add_argument("--epochs", type=int, default=None, help="20 rollouts, 400 train")
-    g.add_argument(
-        "--duration", type=float, default=None, help="rollouts: DMP duration [s]"
-    )
-    g.add_argument("--settle", type=float, default=1.5, help="rollouts: [s]")
-    g.add_argument(
-        "--profile",
-        default=None,
-        metavar="FILE",
-        help="rollouts: also cProfile one rollout in this process, stats to FILE",
-    )
-    p.add_argument("--json", action="store_true")
+@command("bench", f"{TOOLS}:bench_main")
+def _bench(p: argparse.ArgumentParser) -> None:
+    """benchmarks (JSON with --json)"""
+    p.add_argument("what", choices=BENCHMARKS)
+    add_options(p, BenchSettings)
+    p.add_argument("--json", action="store_true", help="one JSON object")
 
 
-def _add_pretrain(sub: Any) -> None:
-    p = add_command(
-        sub,
-        "pretrain-pcae",
-        "lfd_drake.tools.pretrain:pretrain_main",
-        help="pretrain the point cloud autoencoder (skill-agnostic)",
-    )
+@command("pretrain-pcae", f"{PRETRAIN}:pretrain_main")
+def _pretrain(p: argparse.ArgumentParser) -> None:
+    """pretrain the point cloud autoencoder (skill-agnostic)"""
     p.add_argument("--out", default="out/pcae")
     p.add_argument(
         "--corpus",
@@ -158,19 +109,33 @@ def _add_pretrain(sub: Any) -> None:
 
 def add_tool_commands(sub: Any) -> None:
     """``render``, ``replay``, ``bench``, ``pretrain-pcae``."""
-    _add_render(sub)
-    _add_replay(sub)
-    _add_bench(sub)
-    _add_pretrain(sub)
+    add_commands(sub, (_render, _replay, _bench, _pretrain))
 
 
-def _add_record(sub: Any) -> None:
-    p = add_command(
-        sub,
-        "record",
-        f"{DATASET}:record_main",
-        help="record simulated demonstrations (positives and near-misses)",
-    )
+# ------------------------------------------------------------ shared data options
+
+
+def _pcae(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pcae", default=None, help=PCAE_HELP)
+
+
+def _overwrite(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    p.add_argument("--overwrite", action="store_true", help=help)
+
+
+def _recording(p: argparse.ArgumentParser, out_help: str | None) -> None:
+    """The options of the commands that record demos (``record``, ``dataset
+    build``): where, replays, PCAE weights, overwriting and the execution."""
+    p.add_argument("--out", required=True, help=out_help)
+    p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
+    _pcae(p)
+    _overwrite(p, "re-record existing demos")
+    add_options(p, Execution, title=EXECUTION_TITLE, defaults=True)
+
+
+@command("record", f"{DATASET}:record_main")
+def _record(p: argparse.ArgumentParser) -> None:
+    """record simulated demonstrations (positives and near-misses)"""
     p.add_argument("--object", default="box1", help="comma-separated, e.g. box1,box2")
     p.add_argument("--skill", default="open", help="open, close or open,close")
     p.add_argument("--mode", default="keyframe", help="keyframe, continuous or both")
@@ -180,86 +145,61 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=10.0, help="continuous rate [Hz]")
     p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
-    p.add_argument("--replays", action="store_true", help="save Meshcat replays too")
+    _recording(p, "dataset directory")
+
+
+@command("summary", f"{DATASET}:summary_main")
+def _summary(p: argparse.ArgumentParser) -> None:
+    """table of the sets in DIR (like the thesis's Table 5.1)"""
+    p.add_argument("dir", metavar="DIR", help="directory of *.h5 set files")
     p.add_argument(
-        "--pcae",
-        default=None,
-        help="PCAE weights: a file, or task | generic (default: task)",
-    )
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--out", required=True)
-    add_options(p, Execution, title=EXECUTION_TITLE, defaults=True)
-
-
-def _add_dataset(sub: Any) -> None:
-    p = sub.add_parser("dataset", help="inspect the demonstration dataset")
-    dsub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
-    s = add_command(
-        dsub,
-        "summary",
-        f"{DATASET}:summary_main",
-        help="table of the sets in DIR (like the thesis's Table 5.1)",
-    )
-    s.add_argument("dir", metavar="DIR", help="directory of *.h5 set files")
-    s.add_argument(
         "--json", action="store_true", help='print {"sets": [...], "errors": [...]}'
     )
-    b = add_command(
-        dsub,
-        "build",
-        f"{DATASET}:build_main",
-        help="record every set of a dataset definition (resumes)",
+
+
+@command("build", f"{DATASET}:build_main")
+def _build(p: argparse.ArgumentParser) -> None:
+    """record every set of a dataset definition (resumes)"""
+    p.add_argument(
+        "spec",
+        metavar="SPEC",
+        help="a packaged definition (small, standard) or a definition file",
     )
-    b.add_argument("spec", metavar="SPEC", help="e.g. datasets/standard.yaml")
-    b.add_argument("--out", required=True, help="dataset directory")
-    b.add_argument("--replays", action="store_true", help="save Meshcat replays")
-    b.add_argument(
-        "--pcae",
-        default=None,
-        help="PCAE weights: a file, or task | generic (default: task)",
-    )
-    b.add_argument("--overwrite", action="store_true", help="re-record existing demos")
-    add_options(b, Execution, title=EXECUTION_TITLE, defaults=True)
-    pl = add_command(
-        dsub,
-        "plot",
-        f"{DATASET}:plot_main",
-        help="lid angle over time of one set (PNG)",
-    )
-    pl.add_argument("dir", metavar="DIR")
-    pl.add_argument("--object", required=True)
-    pl.add_argument("--skill", required=True, choices=("open", "close"))
-    pl.add_argument("--mode", required=True, choices=MODES)
-    pl.add_argument("--out", required=True, help="PNG file")
-    pl.add_argument("--overwrite", action="store_true")
-    f = add_command(
-        dsub,
-        "features",
-        f"{DATASET}:features_main",
-        help="VFH / GASD / RGB-CNN / PCAE features of every frame, by re-rendering",
-    )
-    f.add_argument("dir", metavar="DIR", help="dataset directory")
-    f.add_argument(
+    _recording(p, "dataset directory")
+
+
+@command("plot", f"{DATASET}:plot_main")
+def _plot(p: argparse.ArgumentParser) -> None:
+    """lid angle over time of one set (PNG)"""
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--object", required=True)
+    p.add_argument("--skill", required=True, choices=("open", "close"))
+    p.add_argument("--mode", required=True, choices=MODES)
+    p.add_argument("--out", required=True, help="PNG file")
+    _overwrite(p)
+
+
+@command("features", f"{DATASET}:features_main")
+def _features(p: argparse.ArgumentParser) -> None:
+    """VFH / GASD / RGB-CNN / PCAE features of every frame, by re-rendering"""
+    p.add_argument("dir", metavar="DIR", help="dataset directory")
+    p.add_argument(
         "--kinds",
         default=",".join(FEATURES),
         help="comma-separated of pcae, vfh, gasd, rgb (default all)",
     )
-    f.add_argument("--object", default=None)
-    f.add_argument("--skill", default=None)
-    f.add_argument("--mode", default=None, choices=MODES)
-    f.add_argument("--max-demos", type=int, default=None, help="per set (for checks)")
-    f.add_argument(
-        "--pcae",
-        default=None,
-        help="PCAE weights: a file, or task | generic (default: task)",
-    )
-    f.add_argument(
-        "--overwrite", action="store_true", help="recompute demos already computed"
-    )
-    f.add_argument("--json", action="store_true", help="no progress bar")
+    p.add_argument("--object", default=None)
+    p.add_argument("--skill", default=None)
+    p.add_argument("--mode", default=None, choices=MODES)
+    p.add_argument("--max-demos", type=int, default=None, help="per set (for checks)")
+    _pcae(p)
+    _overwrite(p, "recompute demos already computed")
+    p.add_argument("--json", action="store_true", help="no progress bar")
 
 
 def add_data_commands(sub: Any) -> None:
     """``record`` and ``dataset summary | build | plot | features``."""
-    _add_record(sub)
-    _add_dataset(sub)
+    add_commands(sub, (_record,))
+    p = sub.add_parser("dataset", help="inspect the demonstration dataset")
+    dsub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
+    add_commands(dsub, (_summary, _build, _plot, _features))

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from lfd_drake.cli.options import from_args
 from lfd_drake.data.feature_comparison import compare_features, format_comparison
 from lfd_drake.data.format import DatasetFileError
 from lfd_drake.data.plots import plot_lid_angles
@@ -22,7 +23,8 @@ from lfd_drake.data.summary import format_summary_table, summarize
 from lfd_drake.demos.build import BuildDataset
 from lfd_drake.demos.outcome import SuccessThreshold
 from lfd_drake.demos.recorder import MakeJobs, RecordSet
-from lfd_drake.execution import backend_options
+from lfd_drake.experiments.settings import Execution
+from lfd_drake.resources import dataset_spec_file
 from lfd_drake.sim.scripted import DRAWER_GEOMETRY
 from lfd_drake.tools.features import compute_dataset_features
 
@@ -66,7 +68,7 @@ def record_main(args: argparse.Namespace) -> int:
                     pcae_path=args.pcae,
                 )
     t = time.time()
-    opts = backend_options(args)
+    opts = from_args(Execution, args).execution()
     summary = RecordSet(
         args.out,
         jobs,
@@ -124,17 +126,16 @@ def plot_main(args: argparse.Namespace) -> int:
 
 def build_main(args: argparse.Namespace) -> int:
     """``lfd-drake dataset build SPEC --out DIR [--workers J] [--backend B]
-    [--address A] [--replays]``: prints the counts as JSON; returns 1 when some
-    demo failed."""
+    [--address A] [--replays]``: SPEC is a packaged definition (``standard``) or a
+    definition file (:func:`lfd_drake.resources.dataset_spec_file`); prints the
+    counts as JSON; returns 1 when some demo failed."""
     summary = BuildDataset(
-        args.spec,
+        dataset_spec_file(args.spec),
         args.out,
         replays=args.replays,
         pcae_path=args.pcae,
         overwrite=args.overwrite,
-        workers=args.workers,
-        backend=getattr(args, "backend", None),
-        address=getattr(args, "address", None),
+        **from_args(Execution, args).execution(),
     )
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0

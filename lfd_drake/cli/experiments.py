@@ -4,9 +4,11 @@ reward-ranking`` and ``lfd-drake scenario open-box | close-box``.
 Each experiment's options are derived from its settings dataclasses
 (:mod:`lfd_drake.experiments.settings`, :func:`lfd_drake.cli.options.add_options`);
 only the options of the command line itself (``--json``, ``--quiet``, ``--quick``)
-are declared here. Cheap to import: the handlers are in
-:mod:`lfd_drake.cli.experiment_commands` and :mod:`lfd_drake.cli.rl_commands`,
-imported when a command runs.
+are declared here. Each command is the function that adds its options, decorated
+with its name and handler (:func:`lfd_drake.cli.options.command`); its docstring is
+the command's help and description. Cheap to import: the handlers are in
+:mod:`lfd_drake.cli.experiment_commands`, :mod:`lfd_drake.cli.rl_commands` and
+:mod:`lfd_drake.cli.dataset_commands`, imported when a command runs.
 """
 
 from __future__ import annotations
@@ -15,7 +17,13 @@ import argparse
 import dataclasses as dc
 from typing import Any
 
-from lfd_drake.cli.options import EXECUTION_TITLE, add_command, add_options
+from lfd_drake.cli.options import (
+    EXECUTION_TITLE,
+    add_command,
+    add_commands,
+    add_options,
+    command,
+)
 from lfd_drake.experiments.settings import (
     Execution,
     MonitoringRun,
@@ -32,6 +40,7 @@ __all__ = ["add_experiment_commands", "add_scenario_commands"]
 
 HANDLERS = "lfd_drake.cli.experiment_commands"
 RL_HANDLERS = "lfd_drake.cli.rl_commands"
+DATASET_HANDLERS = "lfd_drake.cli.dataset_commands"
 #: Options added separately (in their own groups).
 EXECUTION = tuple(f.name for f in dc.fields(Execution))
 TRAINING = tuple(f.name for f in dc.fields(GoalModelSettings))
@@ -57,37 +66,29 @@ def _add_output(p: argparse.ArgumentParser, json_help: str) -> None:
     p.add_argument("--json", action="store_true", help=json_help)
 
 
-def _add_monitoring(esub: Any) -> None:
-    p = add_command(
-        esub,
-        "monitoring",
-        f"{HANDLERS}:monitoring_main",
-        help="monitoring accuracy of ours / PCA / UMAP (thesis chapter 6)",
-        description=(
-            "Monitoring experiment of thesis 6.1: per task and seed, a 50/25/25 "
-            "split of the positives, the representation fitted on the training "
-            "demos, a goal HMM on their latents, accuracy on the test positives and "
-            "as many near-misses, with the normal and the optimal threshold. "
-            "Resumable: finished jobs in OUT/results.jsonl are skipped."
-        ),
-    )
+@command("monitoring", f"{HANDLERS}:monitoring_main")
+def _monitoring(p: argparse.ArgumentParser) -> None:
+    """monitoring accuracy of ours / PCA / UMAP (thesis chapter 6)
+
+    Monitoring experiment of thesis 6.1: per task and seed, a 50/25/25 split of the
+    positives, the representation fitted on the training demos, a goal HMM on their
+    latents, accuracy on the test positives and as many near-misses, with the normal
+    and the optimal threshold. Resumable: finished jobs in OUT/results.jsonl are
+    skipped.
+    """
     _add_experiment_options(p, MonitoringRun, MonitoringSettings, "print summary.json")
 
 
-def _add_transfer(esub: Any) -> None:
-    p = add_command(
-        esub,
-        "transfer",
-        f"{HANDLERS}:transfer_main",
-        help="transfer learning between skills / objects / domains (thesis ch. 8)",
-        description=(
-            "Transfer experiments of thesis chapter 8: monitoring accuracy with and "
-            "without transfer at target data limits (the number of the target's "
-            "training positives), per source -> target pair; counts of positive / "
-            "negative / no significant effect per limit (Tables 8.1 / 8.2). "
-            "Resumable: finished records in OUT/results.jsonl are skipped."
-        ),
-    )
+@command("transfer", f"{HANDLERS}:transfer_main")
+def _transfer(p: argparse.ArgumentParser) -> None:
+    """transfer learning between skills / objects / domains (thesis ch. 8)
+
+    Transfer experiments of thesis chapter 8: monitoring accuracy with and without
+    transfer at target data limits (the number of the target's training positives),
+    per source -> target pair; counts of positive / negative / no significant effect
+    per limit (Tables 8.1 / 8.2). Resumable: finished records in OUT/results.jsonl
+    are skipped.
+    """
     _add_experiment_options(
         p, TransferRun, TransferSettings, "print the summaries as JSON"
     )
@@ -103,35 +104,27 @@ def _add_rl_settings(p: argparse.ArgumentParser, *, exclude: tuple = ()) -> None
     add_options(p, RlSettings, exclude=exclude, title="run settings")
 
 
-def _add_rl(esub: Any) -> None:
-    p = add_command(
-        esub,
-        "rl",
-        f"{RL_HANDLERS}:rl_main",
-        help="policy improvement with the learned reward (thesis chapter 7)",
-        description=(
-            "Per method and run: goal model on the positives, action model from an "
-            "imperfect teacher, PI2-ES-Cov in Drake with the learned reward; greedy "
-            "success over episodes and monitoring accuracy during RL. Resumable."
-        ),
-    )
+@command("rl", f"{RL_HANDLERS}:rl_main")
+def _rl(p: argparse.ArgumentParser) -> None:
+    """policy improvement with the learned reward (thesis chapter 7)
+
+    Per method and run: goal model on the positives, action model from an imperfect
+    teacher, PI2-ES-Cov in Drake with the learned reward; greedy success over
+    episodes and monitoring accuracy during RL. Resumable.
+    """
     add_options(p, RlRun, exclude=EXECUTION)
     _add_rl_settings(p)
     add_options(p, Execution, title=EXECUTION_TITLE)
     _add_output(p, "print summary.json")
 
 
-def _add_fig6_3(esub: Any) -> None:
-    p = add_command(
-        esub,
-        "fig6-3",
-        "lfd_drake.cli.dataset_commands:fig6_3_main",
-        help="Figure 6.3: monitoring accuracy with different perceptual features",
-        description=(
-            "Compares finished monitoring runs (`lfd-drake experiment monitoring "
-            "--features KIND`), one per feature kind: the table and Figure 6.3."
-        ),
-    )
+@command("fig6-3", f"{DATASET_HANDLERS}:fig6_3_main")
+def _fig6_3(p: argparse.ArgumentParser) -> None:
+    """Figure 6.3: monitoring accuracy with different perceptual features
+
+    Compares finished monitoring runs (`lfd-drake experiment monitoring --features
+    KIND`), one per feature kind: the table and Figure 6.3.
+    """
     p.add_argument(
         "runs", nargs="+", metavar="KIND=DIR", help="e.g. pcae=out/m_pcae vfh=out/m_vfh"
     )
@@ -139,13 +132,9 @@ def _add_fig6_3(esub: Any) -> None:
     p.add_argument("--mode", default="keyframe", choices=("keyframe", "continuous"))
 
 
-def _add_reward_ranking(esub: Any) -> None:
-    p = add_command(
-        esub,
-        "reward-ranking",
-        f"{RL_HANDLERS}:reward_ranking_main",
-        help="does the learned return rank successes above failures? (offline)",
-    )
+@command("reward-ranking", f"{RL_HANDLERS}:reward_ranking_main")
+def _reward_ranking(p: argparse.ArgumentParser) -> None:
+    """does the learned return rank successes above failures? (offline)"""
     p.add_argument("data", help="dataset directory")
     p.add_argument("task", help="e.g. box1_open_keyframe")
     p.add_argument("--method", default="ours", choices=["ours", "pca", "umap"])
@@ -160,11 +149,7 @@ def add_experiment_commands(sub: Any) -> argparse.ArgumentParser:
         "experiment", help="run an experiment of the thesis (monitoring, ...)"
     )
     esub = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
-    _add_monitoring(esub)
-    _add_transfer(esub)
-    _add_rl(esub)
-    _add_fig6_3(esub)
-    _add_reward_ranking(esub)
+    add_commands(esub, (_monitoring, _transfer, _rl, _fig6_3, _reward_ranking))
     return p
 
 

@@ -2,10 +2,12 @@
 command.
 
 A dataclass field is an option when its ``metadata`` has a ``help``
-(:mod:`lfd_drake.experiments.settings` declares them that way). The metadata may
-also give ``flag`` (a name or a tuple of names; default ``--field-name``),
-``choices``, ``metavar`` and ``parse`` (a function from the option's text to the
-field's value). The type comes from the field's annotation (``int``, ``float``,
+(:mod:`lfd_drake.experiments.settings` and :mod:`lfd_drake.tools.settings` declare
+them that way). The metadata may also give ``flag`` (a name or a tuple of names;
+default ``--field-name``), ``choices``, ``metavar``, ``parse`` (a function from the
+option's text to the field's value; its ``ValueError`` or ``OSError`` is reported
+as argparse reports a bad value) and ``group`` (the title of the argument group the
+option goes in). The type comes from the field's annotation (``int``, ``float``,
 ``str``, or one of them in a union: ``int | None``, ``str | Sequence[str]``); a
 ``bool`` field is a switch (``store_true``, or ``store_false`` for a ``--no-...``
 flag). A field without a default is a required option.
@@ -18,7 +20,9 @@ dataclass default.
 :func:`add_command` registers a (sub-)command with its handler named as
 ``"module:function"``: the handler's module is imported only when the command runs
 (:func:`run_handler`), so that building the parser (``lfd-drake --help``) imports
-no torch, hmmlearn or Drake.
+no torch, hmmlearn or Drake; :func:`add_commands` registers several
+(:class:`Command`, made by decorating each command's options function with
+:func:`command`).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses as dc
 import importlib
+import inspect
 import types
 import typing
 from collections.abc import Callable, Iterable
@@ -33,8 +38,11 @@ from typing import Any, TypeVar
 
 __all__ = [
     "EXECUTION_TITLE",
+    "Command",
     "add_command",
+    "add_commands",
     "add_options",
+    "command",
     "from_args",
     "option_names",
     "run_handler",
@@ -64,6 +72,20 @@ def _flags(field: dc.Field) -> tuple[str, ...]:
     return (flag,) if isinstance(flag, str) else tuple(flag)
 
 
+def _parse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """``parse`` as an argparse type: its ``ValueError`` / ``OSError`` (e.g. a
+    missing file) is an argparse error with the exception's message."""
+
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except (ValueError, OSError) as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    convert.__name__ = parse.__name__
+    return convert
+
+
 def option_names(cls: type) -> list[str]:
     """The names of ``cls``'s fields that are command-line options."""
     return [f.name for f in dc.fields(cls) if "help" in f.metadata]
@@ -79,10 +101,12 @@ def add_options(
 ) -> None:
     """Add an option for every field of the dataclass ``cls`` that has a ``help``
     (except ``exclude``), to ``parser`` or, with ``title``, to a new argument
-    group of it. ``defaults``: the options default to the fields' defaults in the
-    parsed namespace (for handlers that read the namespace; by default an option
-    not given is absent, see :func:`from_args`)."""
+    group of it (a field's ``metadata["group"]``: to the group of that title).
+    ``defaults``: the options default to the fields' defaults in the parsed
+    namespace (for handlers that read the namespace; by default an option not
+    given is absent, see :func:`from_args`)."""
     target = parser.add_argument_group(title) if title else parser
+    groups: dict[str, Any] = {}
     hints = typing.get_type_hints(cls)
     skip = set(exclude)
     for f in dc.fields(cls):
@@ -99,7 +123,8 @@ def add_options(
             kw["action"] = "store_false" if off else "store_true"
             kw["help"] = md["help"]
         else:
-            kw["type"] = md.get("parse") or _base_type(hints[f.name])
+            parse = md.get("parse")
+            kw["type"] = _parse_type(parse) if parse else _base_type(hints[f.name])
             if "choices" in md:
                 kw["choices"] = md["choices"]
             else:
@@ -110,7 +135,9 @@ def add_options(
             if not required and f.default not in (None, ""):
                 kw["help"] += f" (default {f.default})"
         kw["help"] = kw["help"].replace("%", "%%")
-        target.add_argument(*flags, **kw)
+        if "group" in md and md["group"] not in groups:
+            groups[md["group"]] = parser.add_argument_group(md["group"])
+        (groups[md["group"]] if "group" in md else target).add_argument(*flags, **kw)
 
 
 def from_args(cls: Callable[..., T], args: argparse.Namespace, **overrides: Any) -> T:
@@ -137,6 +164,46 @@ def add_command(
     p = subparsers.add_parser(name, help=help, description=description or help)
     p.set_defaults(handler=handler, command_name=p.prog)
     return p
+
+
+@dc.dataclass(frozen=True)
+class Command:
+    """A command to register (:func:`add_commands`): the arguments of
+    :func:`add_command` and ``options``, the function that adds the command's
+    options to its parser. Made by the decorator :func:`command`."""
+
+    name: str
+    handler: str
+    options: Callable[[argparse.ArgumentParser], None]
+    help: str
+    description: str | None = None
+
+
+def command(
+    name: str, handler: str
+) -> Callable[[Callable[[argparse.ArgumentParser], None]], Command]:
+    """Decorates the function that adds a command's options: the :class:`Command`
+    ``name`` whose handler is ``handler`` (``"module:function"``). The function's
+    docstring is the command's help: its first paragraph the help in the list of
+    commands, the paragraphs after it the description of the command's
+    ``--help`` (default: the help)."""
+
+    def make(options: Callable[[argparse.ArgumentParser], None]) -> Command:
+        first, _, rest = inspect.cleandoc(options.__doc__ or "").partition("\n\n")
+        # argparse re-wraps both: a paragraph's lines joined by spaces.
+        description = " ".join(rest.split()) or None
+        return Command(name, handler, options, " ".join(first.split()), description)
+
+    return make
+
+
+def add_commands(subparsers: Any, commands: Iterable[Command]) -> None:
+    """Register the ``commands`` (:func:`add_command`, then their options)."""
+    for c in commands:
+        p = add_command(
+            subparsers, c.name, c.handler, help=c.help, description=c.description
+        )
+        c.options(p)
 
 
 def run_handler(args: argparse.Namespace) -> int:

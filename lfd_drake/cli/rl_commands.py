@@ -18,6 +18,7 @@ from lfd_drake.experiments.reinforcement_report import format_table
 from lfd_drake.experiments.reward_ranking import format_ranking, reward_ranking
 from lfd_drake.experiments.scenario import run_scripted_reference, run_skill_scenario
 from lfd_drake.experiments.settings import RlRun, RlSettings, ScenarioRun
+from lfd_drake.resources import scenario_file
 
 __all__ = [
     "close_box_main",
@@ -30,7 +31,12 @@ __all__ = [
 
 def rl_settings(args: argparse.Namespace, **overrides: Any) -> RlSettings:
     """The :class:`RlSettings` of the parsed options (``--quick``: from
-    :meth:`RlSettings.quick`)."""
+    :meth:`RlSettings.quick`). ``--scenario`` is a packaged scenario name
+    (``box1``) or a scenario file (:func:`lfd_drake.resources.scenario_file`;
+    its ``ResourceError`` names the packaged ones)."""
+    given = getattr(args, "scenario_file", "")
+    if given and "scenario_file" not in overrides:
+        overrides["scenario_file"] = str(scenario_file(given))
     return from_args(RlSettings.quick if args.quick else RlSettings, args, **overrides)
 
 

@@ -78,7 +78,9 @@ __all__ = [
     "ARRAY_FIELDS",
     "LABELS",
     "MODES",
+    "OPTIONAL_ARRAY_FIELDS",
     "RECORDING_LOCK",
+    "REQUIRED_ARRAY_FIELDS",
     "SCHEMA",
     "SCHEMA_VERSION",
     "SKILLS",
@@ -433,20 +435,21 @@ class Demonstration:
         }
 
 
-#: The per-frame array fields of a :class:`Demonstration` (the rest is metadata).
-ARRAY_FIELDS = frozenset(
-    (
-        "time",
-        "q",
-        "X_WE",
-        "X_WO",
-        "action",
-        "features",
-        "no_observation",
-        "cloud",
-        "lid_angle_true",
-    )
+#: The per-frame array fields every :class:`Demonstration` (and every demo group of
+#: a file) has, in the order a file's group is read.
+REQUIRED_ARRAY_FIELDS = (
+    "time",
+    "q",
+    "X_WE",
+    "X_WO",
+    "action",
+    "features",
+    "no_observation",
 )
+#: The per-frame array fields that may be None (absent from a file's group).
+OPTIONAL_ARRAY_FIELDS = ("cloud", "lid_angle_true")
+#: The per-frame array fields of a :class:`Demonstration` (the rest is metadata).
+ARRAY_FIELDS = frozenset(REQUIRED_ARRAY_FIELDS + OPTIONAL_ARRAY_FIELDS)
 
 
 def set_filename(object: str, skill: str, mode: str) -> str:

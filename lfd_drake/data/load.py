@@ -18,6 +18,7 @@ import os
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TypedDict, Unpack
 
 import h5py
 import numpy as np
@@ -36,7 +37,7 @@ from lfd_drake.data.format import (
 from lfd_drake.data.store import demo_groups, group_name, open_set_file, read_demo
 from lfd_drake.fileio import lock_held
 
-__all__ = ["iter_set_files", "load_arrays", "load_dataset"]
+__all__ = ["Selection", "iter_set_files", "load_arrays", "load_dataset"]
 
 
 def _dataset_files(directory: Path) -> list[Path]:
@@ -92,15 +93,28 @@ def iter_set_files(
             report_problem(e, strict=strict, errors=errors)
 
 
+class Selection(TypedDict, total=False):
+    """Which demos :func:`load_dataset` and :func:`load_arrays` load, and how they
+    report problems (documented in :func:`load_dataset`; absent: None / False)."""
+
+    object: str | None
+    skill: str | None
+    mode: str | None
+    label: str | None
+    strict: bool
+    errors: list[DatasetFileError] | None
+
+
 def _load(
-    directory: Path,
-    filters: tuple[str | None, str | None, str | None],
-    label: str | None,
-    *,
-    strict: bool,
-    clouds: bool,
-    errors: list[DatasetFileError] | None,
+    directory: Path, selection: Selection, *, clouds: bool
 ) -> Iterator[tuple[Path, Demonstration]]:
+    unknown = sorted(set(selection) - set(Selection.__annotations__))
+    if unknown:
+        raise TypeError(f"unexpected keyword arguments {unknown}")
+    filters = tuple(selection.get(name) for name in ("object", "skill", "mode"))
+    label = selection.get("label")
+    strict = selection.get("strict", False)
+    errors = selection.get("errors")
     if label is not None:
         check_choice("label", label, LABELS)
     if lock_held(directory / RECORDING_LOCK):
@@ -153,46 +167,29 @@ def load_dataset(
         FileNotFoundError: ``directory`` does not exist.
         DatasetFileError: with ``strict``, the first unreadable file / demo.
     """
-    return [
-        d
-        for _, d in _load(
-            Path(directory),
-            (object, skill, mode),
-            label,
-            strict=strict,
-            clouds=clouds,
-            errors=errors,
-        )
-    ]
+    selection = Selection(
+        object=object, skill=skill, mode=mode, label=label, strict=strict, errors=errors
+    )
+    return [d for _, d in _load(Path(directory), selection, clouds=clouds)]
 
 
 def load_arrays(
     directory: str | os.PathLike[str],
-    object: str | None = None,
-    skill: str | None = None,
-    mode: str | None = None,
-    label: str | None = None,
     *,
-    strict: bool = False,
     min_frames: int = 1,
-    errors: list[DatasetFileError] | None = None,
+    **selection: Unpack[Selection],
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Demos as ``(features (T_i, F) float32, actions (T_i, 7))`` pairs for learning.
 
     No-observation frames are removed; a demo left with fewer than ``min_frames``
     frames is skipped (reported like a broken demo). Neither clouds nor
-    ``lid_angle_true`` are returned. Order and other arguments as
+    ``lid_angle_true`` are returned. Order and the other (keyword) arguments as
     :func:`load_dataset`.
     """
+    strict = selection.get("strict", False)
+    errors = selection.get("errors")
     out = []
-    for path, d in _load(
-        Path(directory),
-        (object, skill, mode),
-        label,
-        strict=strict,
-        clouds=False,
-        errors=errors,
-    ):
+    for path, d in _load(Path(directory), selection, clouds=False):
         if d.n_valid < min_frames:
             report_problem(
                 DatasetFileError(

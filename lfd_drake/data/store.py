@@ -43,6 +43,7 @@ from lfd_drake import __version__
 from lfd_drake.data.format import (
     GZIP_LEVEL,
     MODES,
+    REQUIRED_ARRAY_FIELDS,
     SCHEMA,
     SCHEMA_VERSION,
     SKILLS,
@@ -65,15 +66,6 @@ __all__ = [
 
 _GROUP_PREFIX = "demo_"
 _GROUP_RE = re.compile(r"^demo_(\d+)$")
-_REQUIRED_DATASETS = (
-    "time",
-    "q",
-    "X_WE",
-    "X_WO",
-    "action",
-    "features",
-    "no_observation",
-)
 
 
 # ---------------------------------------------------------------------- file access
@@ -185,10 +177,10 @@ def read_demo(
             )
         if label is not None and meta["label"] != label:
             return None
-        missing = [d for d in _REQUIRED_DATASETS if d not in g]
+        missing = [d for d in REQUIRED_ARRAY_FIELDS if d not in g]
         if missing:
             raise ValueError(f"missing datasets {missing}")
-        arrays = {d: g[d][()] for d in _REQUIRED_DATASETS}
+        arrays = {d: g[d][()] for d in REQUIRED_ARRAY_FIELDS}
         arrays["cloud"] = g["cloud"][()] if clouds and "cloud" in g else None
         arrays["lid_angle_true"] = (
             g["lid_angle_true"][()] if "lid_angle_true" in g else None

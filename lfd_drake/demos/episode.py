@@ -20,6 +20,9 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from lfd_drake.perception.geometry import resample_points
+from lfd_drake.perception.pose import to_object_frame
+from lfd_drake.perception.systems import AddPerceptionChain
 from lfd_drake.sim.replay import AddTrajectoryLogger, TrajectoryLog
 from lfd_drake.sim.scenario import Scenario
 from lfd_drake.sim.scripted import (
@@ -152,8 +155,6 @@ class EpisodeRunner:
             else None
         )
         if perception_object is not None:
-            from lfd_drake.perception.systems import AddPerceptionChain
-
             chain = AddPerceptionChain(
                 builder, self.station, scenario, perception_object, pcae=pcae
             )
@@ -309,8 +310,6 @@ class EpisodeRunner:
             d.GetOutputPort("perception.features").Eval(context)
         )
         if self.cloud_points:
-            from lfd_drake.perception.geometry import resample_points, to_object_frame
-
             pts = d.GetOutputPort("perception.object_cloud").Eval(context).xyzs().T
             if valid and len(pts):
                 P_O = to_object_frame(pts, frame["X_WO"])

@@ -68,25 +68,34 @@ class NearMissKind:
     path: PathEdit | None = None
 
 
-def _hold_top(d: PlanDraft, hold: float) -> None:
-    sweep = d.indices("sweep")
-    d.hold(sweep[-1], hold, "hold")
+@dc.dataclass(frozen=True)
+class RedrawSweep:
+    """A :data:`ParamsEdit`: the sweep ends at ``sweep_to`` drawn from its range
+    (an angle [rad], a drawer's opening [m]) and, with ``t_sweep_scale``, takes
+    that many times as long (drawn next)."""
+
+    sweep_to: tuple[float, float]
+    t_sweep_scale: tuple[float, float] | None = None
+
+    def __call__(self, p: LidPathParams, rng: np.random.Generator) -> LidPathParams:
+        sweep_to = DrawUniform(rng, self.sweep_to)
+        if self.t_sweep_scale is None:
+            return dc.replace(p, sweep_to=sweep_to)
+        scale = DrawUniform(rng, self.t_sweep_scale)
+        return dc.replace(p, sweep_to=sweep_to, t_sweep=p.t_sweep * scale)
 
 
-def _open_dropped_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(p, sweep_to=DrawUniform(rng, (1.05, 1.35)))
+@dc.dataclass(frozen=True)
+class HoldAtSweepEnd:
+    """A :data:`PathEdit`: the hand holds still at the sweep's last waypoint for a
+    duration [s] drawn from ``seconds``."""
 
+    seconds: tuple[float, float]
 
-def _open_ajar_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(
-        p,
-        sweep_to=DrawUniform(rng, (0.45, 0.85)),
-        t_sweep=p.t_sweep * DrawUniform(rng, (0.8, 1.2)),
-    )
-
-
-def _open_ajar_path(d: PlanDraft, geom, p: LidPathParams, rng) -> None:
-    _hold_top(d, DrawUniform(rng, (0.8, 1.5)))
+    def __call__(
+        self, d: PlanDraft, geom: object, p: LidPathParams, rng: np.random.Generator
+    ) -> None:
+        d.hold(d.indices("sweep")[-1], DrawUniform(rng, self.seconds), "hold")
 
 
 def _slip(
@@ -144,22 +153,6 @@ def _open_pushed_box_path(
     d.insert(len(d), t_hold + p.t_retreat, retreat, "retreat", nan)
 
 
-def _close_fell_back_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(p, sweep_to=DrawUniform(rng, (1.76, 1.88)))
-
-
-def _close_stopped_short_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(
-        p,
-        sweep_to=DrawUniform(rng, (1.9, 1.96)),
-        t_sweep=p.t_sweep * DrawUniform(rng, (1.0, 1.3)),
-    )
-
-
-def _close_stopped_short_path(d: PlanDraft, geom, p: LidPathParams, rng) -> None:
-    _hold_top(d, DrawUniform(rng, (0.8, 1.5)))
-
-
 def _close_slipped_path(d: PlanDraft, geom, p: LidPathParams, rng) -> None:
     sweep_to = 1.2 if p.sweep_to is None else p.sweep_to
     slip_at = DrawUniform(rng, (1.72, 1.85))
@@ -210,15 +203,15 @@ NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
                 "open",
                 "lid lifted most of the way, let go before vertical: falls shut",
                 min_progress=0.8,
-                params=_open_dropped_params,
+                params=RedrawSweep((1.05, 1.35)),
             ),
             NearMissKind(
                 "ajar",
                 "open",
                 "lid raised part way and held ajar, then let go: falls shut",
                 min_progress=0.3,
-                params=_open_ajar_params,
-                path=_open_ajar_path,
+                params=RedrawSweep((0.45, 0.85), t_sweep_scale=(0.8, 1.2)),
+                path=HoldAtSweepEnd((0.8, 1.5)),
             ),
             NearMissKind(
                 "slipped",
@@ -244,7 +237,7 @@ NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
                 "close",
                 "lid pushed toward vertical but not past it: falls back open",
                 min_progress=0.2,
-                params=_close_fell_back_params,
+                params=RedrawSweep((1.76, 1.88)),
             ),
             NearMissKind(
                 "slipped",
@@ -258,8 +251,8 @@ NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
                 "close",
                 "lid pushed a little, held, then the teacher gives up",
                 min_progress=0.05,
-                params=_close_stopped_short_params,
-                path=_close_stopped_short_path,
+                params=RedrawSweep((1.9, 1.96), t_sweep_scale=(1.0, 1.3)),
+                path=HoldAtSweepEnd((0.8, 1.5)),
             ),
             NearMissKind(
                 "pushed_box",
@@ -271,14 +264,6 @@ NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
         )
     },
 }
-
-
-def _drawer_short_params(p: LidPathParams, rng) -> LidPathParams:
-    return dc.replace(p, sweep_to=DrawUniform(rng, (0.03, 0.055)))
-
-
-def _drawer_hold_path(d: PlanDraft, geom, p: LidPathParams, rng) -> None:
-    _hold_top(d, DrawUniform(rng, (0.5, 1.2)))
 
 
 def _drawer_rise(
@@ -334,8 +319,8 @@ DRAWER_NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
                 "open",
                 "drawer pulled out only a few centimetres, then let go",
                 min_progress=0.02,
-                params=_drawer_short_params,
-                path=_drawer_hold_path,
+                params=RedrawSweep((0.03, 0.055)),
+                path=HoldAtSweepEnd((0.5, 1.2)),
             ),
             NearMissKind(
                 "slipped",
@@ -361,8 +346,8 @@ DRAWER_NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
                 "close",
                 "drawer pushed part way, held, then the teacher gives up",
                 min_progress=0.03,
-                params=_drawer_short_params,
-                path=_drawer_hold_path,
+                params=RedrawSweep((0.03, 0.055)),
+                path=HoldAtSweepEnd((0.5, 1.2)),
             ),
             NearMissKind(
                 "slipped",

@@ -263,7 +263,7 @@ class Teacher:
 class TeacherDemonstration:
     """A recorded, physics-labelled demonstration (before it goes to the dataset:
     :mod:`lfd_drake.demos.recorder` turns it into a
-    :class:`lfd_drake.data.dataset.Demonstration`).
+    :class:`lfd_drake.data.format.Demonstration`).
 
     ``openings`` (the lid angle at ``opening_times``), ``X_WO`` and the outcome
     fields are ground truth, for evaluation only. ``trajectory`` is the plant's

@@ -95,7 +95,11 @@ from lfd_drake.experiments.monitoring_report import (
     summarize_results,
 )
 from lfd_drake.experiments.runner import RESULTS_FILE, Resumable, run_resumable
-from lfd_drake.experiments.settings import MonitoringRun, MonitoringSettings
+from lfd_drake.experiments.settings import (
+    MonitoringRun,
+    MonitoringSettings,
+    upgrade_stored_settings,
+)
 from lfd_drake.experiments.tasks import TaskData, load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.pipeline import (
@@ -107,6 +111,7 @@ from lfd_drake.learning.pipeline import (
     reversal_accuracy,
 )
 from lfd_drake.learning.pipeline_settings import split_indices
+from lfd_drake.learning.representation import ThesisModel
 
 __all__ = [
     "JobSpec",
@@ -202,6 +207,11 @@ def _run_job(
         "n_terminal_states": len(hmm.terminal_states_),
         "best_epoch": info["best_epoch"],
         "select_history": info["select_history"],
+        # Fraction of ours' training batches whose contrastive hinge acted
+        # (L_C > 0); None without the contrastive term (continuous, PCA, UMAP).
+        "contrastive_active_fraction": (
+            rep.contrastive_active_fraction_ if isinstance(rep, ThesisModel) else None
+        ),
         "train_seconds": float(info["train_seconds"]),
         "hmm_seconds": float(info["hmm_seconds"]),
         "n_train": len(train),
@@ -253,11 +263,21 @@ def _resumable(
 
     def reusable(r: dict[str, Any]) -> bool:
         fp = tasks[r["task"]].fingerprint
-        if r.get("settings") != settings_dict or r.get("data_fingerprint") != fp:
-            what = "data" if r.get("settings") == settings_dict else "settings"
+        # Records older than a settings field were computed with its legacy value.
+        stored = upgrade_stored_settings(r.get("settings"))
+        if stored != settings_dict or r.get("data_fingerprint") != fp:
+            what = "data" if stored == settings_dict else "settings"
+            differ = ""
+            if isinstance(stored, dict):
+                names = sorted(
+                    k
+                    for k in set(stored) | set(settings_dict)
+                    if stored.get(k) != settings_dict.get(k)
+                )
+                differ = f" differing in {names}" if names else ""
             raise ValueError(
-                f"{results_path} holds {key(r)} computed with other {what} "
-                f"(stored {r.get('settings')}, data {r.get('data_fingerprint')}; "
+                f"{results_path} holds {key(r)} computed with other {what}{differ} "
+                f"(stored {stored}, data {r.get('data_fingerprint')}; "
                 f"now {settings_dict}, data {fp}); pass force (--force) to "
                 "recompute or use another output directory"
             )

@@ -69,11 +69,14 @@ def summarize_results(
 
     Layout: ``per_task[task][method] = {"normal": {mean, std, n}, "optimal": {...},
     "positive_accuracy", "near_miss_accuracy", the :data:`VERDICT_FIELDS`,
-    "train_seconds", "seconds", "n_states"}`` (the last ones: means over seeds;
-    ``None`` where no record has the field) and ``table_6_1[method][mode] =
-    {"normal": {mean, std, n_tasks, n_seeds}, "optimal": {...}}``: the mean over
-    the mode's tasks of the per-task means, and the std over seeds of the per-seed
-    average over the tasks that seed has results for.
+    "train_seconds", "seconds", "n_states", "contrastive_active_fraction"}`` (the
+    last ones: means over seeds; ``None`` where no record has the field, e.g.
+    records stored before it existed) and ``table_6_1[method][mode] = {"normal":
+    {mean, std, n_tasks, n_seeds}, "optimal": {...}, "contrastive_active": ...}``:
+    the mean over the mode's tasks of the per-task means, and the std over seeds of
+    the per-seed average over the tasks that seed has results for;
+    ``contrastive_active`` is the mean over the mode's tasks of the fraction of
+    ours' training batches with L_C > 0 (``None`` where no task has one).
     """
     task_names = [t["task"] for t in tasks]
     mode_of = {t["task"]: t["mode"] for t in tasks}
@@ -105,6 +108,7 @@ def summarize_results(
                 "train_seconds",
                 "seconds",
                 "n_states",
+                "contrastive_active_fraction",
             ):
                 entry[f] = mean_std([r.get(f) for r in rs])["mean"]
             per_task[t][m] = entry
@@ -132,6 +136,12 @@ def summarize_results(
                     "n_tasks": len(mode_tasks),
                     "n_seeds": len(seed_avgs),
                 }
+            active = [
+                per_task[t][m]["contrastive_active_fraction"]
+                for t in mode_tasks
+                if per_task[t][m]["contrastive_active_fraction"] is not None
+            ]
+            cell["contrastive_active"] = float(np.mean(active)) if active else None
             table[m][mode] = cell
     return {
         "methods": list(methods),
@@ -144,7 +154,8 @@ def summarize_results(
 
 def format_tables(summary: dict[str, Any]) -> str:
     """Table 6.1 (methods x {normal, optimal} x {keyframe, continuous}, accuracies in
-    % as mean ± std) and the per-task table, as plain text."""
+    % as mean ± std), the fraction of ours' training batches whose contrastive
+    hinge acted (where a method has one) and the per-task table, as plain text."""
     methods = summary["methods"]
     table = summary["table_6_1"]
     n_seeds = len(summary["seeds"])
@@ -162,10 +173,23 @@ def format_tables(summary: dict[str, Any]) -> str:
         "Table 6.1: monitoring accuracy (%) averaged over the tasks of each mode; "
         f"± std over {n_seeds} seed(s) of the task average",
         *text_grid(rows, 2),
-        "",
-        "Per task: accuracy (%) mean ± std over seeds (n = seeds)",
     ]
-    rows = [["task", "method", "normal", "optimal", "n", "pos acc", "nm acc"]]
+    active = [
+        (m, mode, table[m][mode]["contrastive_active"])
+        for m in methods
+        for mode in MODES
+        if table.get(m, {}).get(mode, {}).get("contrastive_active") is not None
+    ]
+    if active:
+        out.append(
+            "Training batches with L_C > 0 (contrastive hinge active), mean over "
+            "tasks and seeds: "
+            + ", ".join(f"{m} {mode} {100 * v:.1f} %" for m, mode, v in active)
+        )
+    out += ["", "Per task: accuracy (%) mean ± std over seeds (n = seeds)"]
+    rows = [
+        ["task", "method", "normal", "optimal", "n", "pos acc", "nm acc", "L_C>0 %"]
+    ]
     for t in summary["tasks"]:
         for m in methods:
             e = summary["per_task"].get(t["task"], {}).get(m)
@@ -184,6 +208,9 @@ def format_tables(summary: dict[str, Any]) -> str:
                     "-"
                     if e["near_miss_accuracy"] is None
                     else f"{100 * e['near_miss_accuracy']:.1f}",
+                    "-"
+                    if e.get("contrastive_active_fraction") is None
+                    else f"{100 * e['contrastive_active_fraction']:.1f}",
                 ]
             )
     out += text_grid(rows, 1)

@@ -60,7 +60,7 @@ from lfd_drake.experiments.reinforcement_report import (
     summarize,
 )
 from lfd_drake.experiments.runner import Resumable, run_resumable
-from lfd_drake.experiments.settings import RlRun, RlSettings
+from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_stored_settings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.pipeline import expand_methods
@@ -221,6 +221,7 @@ def run_one(
         eval_every=settings.eval_every,
         latent_dim=settings.latent_dim,
         hmm_restarts=settings.hmm_restarts,
+        contrastive_margin=settings.contrastive_margin,
     )
     train_seconds = time.perf_counter() - t0
     action_model = FitActionModel(
@@ -363,7 +364,7 @@ def _resumable(
         plan=plan,
         unpack=unpack,
         describe=lambda r: f"{r['method']} / seed {r['seed']}",
-        reusable=lambda r: r.get("settings") == want,
+        reusable=lambda r: upgrade_stored_settings(r.get("settings")) == want,
         key_fields=("method", "seed"),
     )
 

@@ -26,6 +26,7 @@ from typing import Any
 
 from lfd_drake.execution import choose_backend
 from lfd_drake.learning.pipeline_settings import (
+    CONTRASTIVE_MARGINS,
     DEFAULT_METHODS,
     SPLIT_FRACTIONS,
     GoalModelSettings,
@@ -37,6 +38,7 @@ __all__ = [
     "DOMAIN_HMMS",
     "DOMAIN_VERSION",
     "FEATURES",
+    "LEGACY_SETTINGS",
     "MODES",
     "MonitoringRun",
     "MonitoringSettings",
@@ -47,6 +49,7 @@ __all__ = [
     "ScenarioRun",
     "TransferRun",
     "TransferSettings",
+    "upgrade_stored_settings",
 ]
 
 #: Demonstration modes (the columns of Table 6.1).
@@ -61,6 +64,10 @@ SOURCE_FEATURES = "pcae"
 DOMAIN_FEATURES = "rgb"
 #: Version of the monitoring record layout in results.jsonl.
 MONITORING_RECORD_VERSION = 1
+#: Fields of the stored settings (``to_dict``) that records written before the
+#: field existed lack, with the value those records were computed with:
+#: ``contrastive_margin`` (the literal 0.01 of eq. 4.2, the only hinge then).
+LEGACY_SETTINGS: dict[str, Any] = {"contrastive_margin": "literal"}
 #: Version of the transfer record layout in results.jsonl.
 TRANSFER_RECORD_VERSION = 1
 #: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
@@ -85,6 +92,15 @@ def _opt(default: Any, help: str, **metadata: Any) -> Any:
     if default is dc.MISSING:
         return dc.field(metadata={"help": help, **metadata})
     return dc.field(default=default, metadata={"help": help, **metadata})
+
+
+def upgrade_stored_settings(stored: Any) -> Any:
+    """A record's stored settings as today's ``to_dict`` writes them: the
+    :data:`LEGACY_SETTINGS` fields it predates filled in with the values it was
+    computed with (anything but a dict is returned as it is)."""
+    if not isinstance(stored, dict):
+        return stored
+    return {**LEGACY_SETTINGS, **stored}
 
 
 # --------------------------------------------------------------------------- settings
@@ -224,6 +240,14 @@ class RlSettings:
     eval_every: int = 50
     latent_dim: int = 8
     hmm_restarts: int = 3
+    #: Ours' contrastive hinge margin in the keyframe mode (as in the monitoring
+    #: experiment; runs stored before the option existed used ``literal``).
+    contrastive_margin: str = _opt(
+        "relative",
+        "hinge margin of ours' contrastive loss (keyframe): relative to the ordered "
+        "batch's loss, or the literal 0.01 of thesis eq. 4.2",
+        choices=CONTRASTIVE_MARGINS,
+    )
     #: Action model: DMP bases (None: 20 open / 10 close).
     n_bases: int | None = None
     #: Policy search (lfd_drake.rl.search.RlConfig).
@@ -234,7 +258,7 @@ class RlSettings:
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
     #: x 1.41) because a handful of demos of one teacher vary little.
     exploration_scale: float = _opt(2.0, "factor of the initial exploration")
-    #: Keyframe mode's return (``lfd_drake.rl.search.KEYFRAME_RETURNS``): the sum of the
+    #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum of the
     #: keyframes' POMRP rewards (the thesis), their mean, or the last one.
     keyframe_return: str = _opt(
         "sum",
@@ -286,6 +310,7 @@ class RlSettings:
             eval_every=self.eval_every,
             latent_dim=self.latent_dim,
             hmm_restarts=self.hmm_restarts,
+            contrastive_margin=self.contrastive_margin,
         )
 
 

@@ -92,7 +92,7 @@ def load_tasks(
     an unknown name is a ``ValueError``. ``only_agreeing``: drop demos whose physics
     outcome disagreed with their label. Demos with fewer than ``min_frames``
     observed frames are dropped. Unreadable files / demos are warned about and
-    skipped (see :mod:`lfd_drake.data.dataset`).
+    skipped (see :mod:`lfd_drake.data.load`).
 
     ``features``: the perceptual features to learn from (thesis 6.2): ``"pcae"``
     (stored with the demos), or ``"vfh"``, ``"gasd"``, ``"rgb"`` from the side-car

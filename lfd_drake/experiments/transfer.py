@@ -126,6 +126,7 @@ from lfd_drake.experiments.settings import (
     SOURCE_FEATURES,
     TransferRun,
     TransferSettings,
+    upgrade_stored_settings,
 )
 from lfd_drake.experiments.tasks import TaskData, load_tasks
 from lfd_drake.experiments.transfer_jobs import (
@@ -283,16 +284,17 @@ def _check_record(
         arm_stored = r.get("skill_settings", {"freeze_epochs": 0})
         arm_now = json_safe(settings.skill_dict())
     arm_ok = arm_stored == arm_now
+    stored_settings = upgrade_stored_settings(r.get("settings"))
     if (
-        r.get("settings") == settings_dict
+        stored_settings == settings_dict
         and arm_ok
         and r.get("data_fingerprint") == fp
         and r.get("source_fingerprint") == sfp
     ):
         return True
-    same_settings = r.get("settings") == settings_dict
+    same_settings = stored_settings == settings_dict
     what = "data" if same_settings and arm_ok else "settings"
-    stored, now = r.get("settings"), settings_dict
+    stored, now = stored_settings, settings_dict
     hint = ""
     if what == "data":
         stored = {

@@ -14,7 +14,7 @@ with ``tau`` the movement duration, ``s(0) = 1`` and ``alpha_s`` chosen so that
 integrated with the exponential map, so quaternions stay unit (each step is also
 renormalised to remove round-off).  Quaternions are ``(w, x, y, z)``.
 
-Traps handled (project NOTES.md section 5):
+Traps handled (those users report in public DMP libraries):
 
 * start == goal: the amplitude factor ``a = g - y0`` is decided per dimension at
   :meth:`Dmp.fit` time.  Where the demo's ``|g - y0|`` is below

@@ -14,7 +14,7 @@ Input normalisation (a deliberate choice): NO per-cloud centring or scaling. The
 goal models must see the lid angle, the object's size and where the points lie
 relative to the object, and a per-cloud centring/scaling would hide part of that
 (an opening lid moves the centroid; scaling erases size). Callers express each
-cloud in the object frame ``O`` (:func:`lfd_drake.perception.geometry.to_object_frame`
+cloud in the object frame ``O`` (:func:`lfd_drake.perception.pose.to_object_frame`
 with the pose from ``object_pose_from_points``), so position and yaw are already
 normalised by the object's pose. Inside the network the coordinates (metres) are
 multiplied by one fixed constant, ``input_scale`` (default 5: a 0.3 m object spans
@@ -33,6 +33,7 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -238,6 +239,17 @@ class PcaeFeatures:
         self.has_decoder_ = False
         self.loss_history_: list[float] = []
         self.val_loss_history_: list[float] = []
+
+    @classmethod
+    def untrained(cls, seed: int = 0, **params: Any) -> PcaeFeatures:
+        """A PCAE with the initial weights ``fit(seed=seed)`` starts from, in
+        evaluation mode (e.g. for tests and benchmarks that need no trained
+        features). ``params``: the constructor's."""
+        pcae = cls(**params)
+        pcae.model_ = pcae._build(seed)
+        pcae.model_.eval()
+        pcae.has_decoder_ = True
+        return pcae
 
     # ------------------------------------------------------------------ helpers
     def _build(self, seed: int) -> PointCloudAutoencoder:

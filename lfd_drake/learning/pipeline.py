@@ -3,7 +3,7 @@ variant of ours) fitted on demonstrations, a goal HMM on its latents, and their
 verdicts on test demonstrations. No Drake.
 
 Used by the monitoring and transfer experiments (their protocol, thesis 5.1 / 6.1),
-by :func:`lfd_drake.rl.search.TrainGoalModel` (the learned reward of RL) and by the
+by :func:`lfd_drake.rl.goal.TrainGoalModel` (the learned reward of RL) and by the
 training benchmark:
 
 - **Methods**: :func:`parse_method`, :func:`method_name`, :func:`expand_methods`
@@ -166,6 +166,7 @@ def new_representation(
             seed=seed,
             epochs=settings.epochs,
             eval_every=settings.eval_every,
+            contrastive_margin=settings.contrastive_margin,
         )
         return ThesisModel(cfg)
     return make_representation(base, mode, latent_dim=settings.latent_dim, seed=seed)

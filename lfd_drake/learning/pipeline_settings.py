@@ -28,6 +28,7 @@ import numpy as np
 
 __all__ = [
     "BASE_METHODS",
+    "CONTRASTIVE_MARGINS",
     "DEFAULT_METHODS",
     "GoalModelSettings",
     "SPLIT_FRACTIONS",
@@ -41,6 +42,10 @@ __all__ = [
 DEFAULT_METHODS: tuple[str, ...] = ("ours", "pca", "umap")
 #: Base method names (an ablation variant is ``ours:<name>``).
 BASE_METHODS: tuple[str, ...] = ("ours", "pca", "umap")
+#: Hinge margins of ours' contrastive term (the values of
+#: ``ThesisModelConfig.contrastive_margin``, repeated here to keep this module free
+#: of torch; a test checks they agree).
+CONTRASTIVE_MARGINS: tuple[str, ...] = ("relative", "literal")
 #: Train / validation / test fractions of the positives (thesis 5.1).
 SPLIT_FRACTIONS: tuple[float, float, float] = (0.5, 0.25, 0.25)
 
@@ -128,6 +133,19 @@ class GoalModelSettings:
             "and the kept epoch's HMM is reused)"
         },
     )
+    #: The hinge margin of ours' contrastive term in the keyframe mode
+    #: (``ThesisModelConfig.contrastive_margin``): relative to the ordered batch's
+    #: loss (the default) or eq. 4.2's absolute 0.01 (literal). Records stored
+    #: before the option existed were computed with ``literal``.
+    contrastive_margin: str = dc.field(
+        default="relative",
+        metadata={
+            "help": "hinge margin of ours' contrastive loss (keyframe): relative to "
+            "the ordered batch's loss, or the literal 0.01 of thesis eq. 4.2 "
+            "(never active on standardized inputs)",
+            "choices": CONTRASTIVE_MARGINS,
+        },
+    )
 
     def __post_init__(self) -> None:
         if self.epochs < 0:
@@ -140,3 +158,8 @@ class GoalModelSettings:
             raise ValueError("hmm_restarts must be >= 1")
         if self.val_hmm_restarts is not None and self.val_hmm_restarts < 1:
             raise ValueError("val_hmm_restarts must be >= 1 or None")
+        if self.contrastive_margin not in CONTRASTIVE_MARGINS:
+            raise ValueError(
+                f"contrastive_margin must be one of {CONTRASTIVE_MARGINS}, got "
+                f"{self.contrastive_margin!r}"
+            )

@@ -1,4 +1,4 @@
-"""PI2-ES-Cov policy search (Eteke et al. 2020 research-code variant, NOTES section 4).
+"""PI2-ES-Cov policy search (the variant in Eteke et al.'s research code, T-RO 2020).
 
 Parameters ``theta`` are an ``(n_bases, n_dims)`` array (DMP weights, or keyframe-HMM
 emission means).  Exploration is Gaussian with one ``n_dims x n_dims`` covariance per
@@ -22,9 +22,10 @@ basis (bases independent).  One update:
    ``c`` the mean *before* the update (``covariance_centre='old_mean'``, as in
    PI^BB / CMA-ES rank-mu, so a successful step widens the search along it) or after
    it (``'new_mean'``); optionally low-passed with the previous covariance
-   (``covariance_learning_rate``, 1 = replace as in NOTES); projected to the nearest
-   symmetric positive (semi)definite matrix in the Frobenius norm (Higham 1988:
-   symmetrise, clip eigenvalues) with the eigenvalues floored at
+   (``covariance_learning_rate``, 1 = replace, as the authors' code does);
+   projected to the nearest symmetric positive (semi)definite matrix in the
+   Frobenius norm (Higham 1988: symmetrise, clip eigenvalues) with the eigenvalues
+   floored at
    ``max(min_eigenvalue, min_eigenvalue_ratio * mean eigenvalue of the initial
    Sigma_b)``.  The floor matters: K_e = 5 elites give a rank <= 5 estimate for
    n_dims = 6-7, and without a floor exploration collapses.
@@ -60,7 +61,7 @@ __all__ = [
 
 @dataclass
 class PI2ESCovConfig:
-    """Settings of :class:`PI2ESCov` (defaults: thesis section 7.1 and NOTES).
+    """Settings of :class:`PI2ESCov` (defaults: thesis 7.1 and the authors' code).
 
     Attributes:
         n_rollouts: rollouts per update (K; 6 in the thesis, 5 in the authors' code).

@@ -82,10 +82,13 @@ class ThesisModel:
 
     Learned attributes: ``network_``, ``x_mean_``, ``x_std_``, ``input_dim_``,
     ``action_dim_``, ``history_`` (mean L_final per epoch, train mode),
-    ``history_terms_`` (mean of every term per epoch), ``val_history_`` ((epoch,
-    L_final) on the validation demos), ``select_history_`` ((epoch, score)),
-    ``best_epoch_``, ``best_score_`` and ``optimizer_`` (the Adam optimiser of the
-    last ``fit``, see :meth:`make_optimizer`).
+    ``history_terms_`` (mean of every term per epoch; ``L_C_active`` is the
+    fraction of the epoch's batches with L_C > 0), ``contrastive_active_fraction_``
+    (that fraction over all batches of all epochs; ``None`` without the
+    contrastive term or without epochs), ``val_history_`` ((epoch, L_final) on the
+    validation demos), ``select_history_`` ((epoch, score)), ``best_epoch_``,
+    ``best_score_`` and ``optimizer_`` (the Adam optimiser of the last ``fit``, see
+    :meth:`make_optimizer`).
     """
 
     def __init__(self, config: ThesisModelConfig | None = None, **overrides: Any):
@@ -101,6 +104,7 @@ class ThesisModel:
         self.action_dim_: int | None = None
         self.history_: list[float] = []
         self.history_terms_: list[dict[str, float]] = []
+        self.contrastive_active_fraction_: float | None = None
         self.val_history_: list[tuple[int, float]] = []
         self.select_history_: list[tuple[int, float]] = []
         self.best_epoch_: int | None = None
@@ -183,7 +187,9 @@ class ThesisModel:
         Without it the reconstruction MSEs L2 / L3 would be dominated by a few
         large-variance features, and the absolute hinge margin (0.01) of L_C would
         mean something different for every feature extractor. After
-        standardization an MSE of 1 means "as bad as predicting the mean".
+        standardization an MSE of 1 means "as bad as predicting the mean" (and
+        the absolute margin never acts: hence ``contrastive_margin="relative"``,
+        see :mod:`lfd_drake.learning.thesis_network`).
 
         ``validation``: demonstrations whose L_final (eval mode) is recorded in
         ``val_history_`` every ``config.eval_every`` epochs (monitoring only).
@@ -241,6 +247,7 @@ class ThesisModel:
         n = data.n
         bs = n if cfg.batch_size is None else min(cfg.batch_size, n)
         self.history_, self.history_terms_ = [], []
+        self.contrastive_active_fraction_ = None
         self.val_history_, self.select_history_ = [], []
         self.best_epoch_, self.best_score_ = None, None
         best_state: dict[str, torch.Tensor] | None = None
@@ -248,7 +255,8 @@ class ThesisModel:
         gen = torch.Generator().manual_seed(cfg.seed)
         optimizer = self.make_optimizer()
         self.optimizer_ = optimizer
-        term_names = ("L1", "L2", "L3", "L_C", "L_final")
+        term_names = ("L1", "L2", "L3", "L_C", "L_C_active", "L_final")
+        active_batches = total_batches = 0
         # Warm-up of a transferred model: the copied modules get no gradient (Adam
         # skips them, weight decay included) until epoch ``freeze``.
         freeze = self._freeze_epochs if self._warm_start else 0
@@ -286,6 +294,8 @@ class ThesisModel:
                     for name in term_names:
                         sums[name] += float(terms[name].detach())
                     n_batches += 1
+                    active_batches += int(terms["L_C_active"] > 0)
+                total_batches += n_batches
                 means = {k_: v / n_batches for k_, v in sums.items()}
                 self.history_.append(means["L_final"])
                 self.history_terms_.append(means)
@@ -309,6 +319,8 @@ class ThesisModel:
                             self.best_score_ = score
                             self.best_epoch_ = epoch
                             best_state = copy.deepcopy(net.state_dict())
+        if cfg.contrastive and total_batches:
+            self.contrastive_active_fraction_ = active_batches / total_batches
         self.best_epoch_ = keep_best_state(
             net, best_state, cfg.epochs, self.best_epoch_
         )

@@ -5,7 +5,8 @@ reward process (MRP): the terminal hidden states get a positive reward and Monte
 sweeps over state sequences sampled from the transition model give every other state
 a value.  The HMM emissions then define a partially observable MRP whose episode return
 is ``R = sum_t sum_i p_t(i) V(i)``, ``p_t`` being the belief over hidden states at
-frame ``t`` (project NOTES.md, section 4).
+frame ``t`` (as in the base framework's research code: Eteke, Kebude, Akgun,
+"Reward learning from very few demonstrations", IEEE T-RO 2020).
 
 Beliefs
     The authors' code used hmmlearn's ``predict_proba`` (the *smoothed* posterior,
@@ -52,11 +53,11 @@ __all__ = [
     "total_reward",
 ]
 
-#: Discount of the MRP (NOTES section 4, the authors' code).
+#: Discount of the MRP (the value in Eteke et al.'s research code, T-RO 2020).
 DEFAULT_GAMMA = 0.9
 #: Reward of a terminal ("final") hidden state; every other state gets 0.
 TERMINAL_REWARD = 1.0
-#: Convergence threshold on the largest change of V in one sweep (NOTES section 4).
+#: Convergence threshold on the largest change of V in one sweep (Eteke et al.'s code).
 DEFAULT_TOL = 1e-10
 
 
@@ -90,7 +91,7 @@ def _min_max(v: np.ndarray) -> np.ndarray:
 
 
 class MrpValues:
-    """State values of the MRP built from a goal HMM (Monte Carlo, NOTES section 4).
+    """State values of the MRP of a goal HMM (Monte Carlo, as in the authors' code).
 
     Algorithm, with every choice named:
 

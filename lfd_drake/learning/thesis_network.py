@@ -27,6 +27,34 @@ Losses (thesis eq. 4.1 / 4.2), for a batch B of n demonstrations with k frames e
 
 ``B_shuffled`` permutes the frames (x and a together) inside every demonstration.
 
+The hinge's margin (``ThesisModelConfig.contrastive_margin``). Eq. 4.2 gives it as
+an absolute number, 0.01, in the thesis's loss units; eq. 4.1 (which the losses
+above follow: summed over a demo's frames, averaged over demos) fixes how the loss
+grows with k but not its units, which are those of the features. Here ``x`` is
+standardized per feature (an MSE of 1 is "as bad as predicting the mean"), so a
+shuffled keyframe batch costs ~10-15 and ``0.01 - L_total(B_shuffled)`` is never
+positive: the literal hinge never acts and "ours" is the "No Neg Loss" ablation
+(measured on 8 box1 open keyframe positives, 100 epochs: L_C > 0 in 0 % of the
+batches). Averaging per frame instead of summing would depart from eq. 4.1 and
+still leave the shuffled loss more than 100x above 0.01. The default therefore keeps eq.
+4.2's form and its intent (4.2.1: a shuffled demo is a negative that must not
+look like a positive) and only expresses the margin in the loss's own scale, the
+ordered batch's loss::
+
+    "relative" (default): L_C = max(0, m * sg(L_total(B)) - L_total(B_shuffled))
+    "literal":            L_C = max(0, margin - L_total(B_shuffled))   (eq. 4.2)
+
+with ``m = relative_margin`` (1: a shuffled demo must cost at least as much as the
+ordered one, the only value that needs no unit; the thesis gives none) and ``sg``
+a stop-gradient: the margin is a constant of the batch, so L_C's gradient flows
+only through ``L_total(B_shuffled)``, as in eq. 4.2. The relative hinge compares
+two values of the same loss, so it has no units to get wrong: it acts on the
+batches whose shuffled order the model predicts no worse than the true one.
+Measured (same data, seed 0): 3 % of the batches, all in the first 20 epochs;
+later a shuffled batch costs a median 2.8x (epochs 31-60) and 4.2x (61-100) an
+ordered one without the hinge's help; the same fraction with "No Decoder". Every
+training batch records whether ``L_C > 0`` (``L_C_active``).
+
 Data contract: a demonstration is a pair ``(x, a)`` with ``x`` of shape (T, D)
 (perceptual features) and ``a`` of shape (T, 7) (end-effector pose in the object frame:
 translation xyz and unit quaternion wxyz). Frames flagged "no observation" must be
@@ -38,6 +66,7 @@ same rotation but different network inputs).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Protocol
@@ -50,6 +79,7 @@ __all__ = [
     "ABLATIONS",
     "ACTION_DIM",
     "ARCHITECTURE_FIELDS",
+    "CONTRASTIVE_MARGINS",
     "Decoder",
     "Encoder",
     "HasNetwork",
@@ -83,6 +113,13 @@ ARCHITECTURE_FIELDS = (
 )
 
 
+#: Hinge margins of L_C (see the module docstring): ``"relative"`` (m times the
+#: ordered batch's L_total, the default) and ``"literal"`` (eq. 4.2's absolute 0.01).
+CONTRASTIVE_MARGINS = ("relative", "literal")
+#: The margin of configs stored before ``contrastive_margin`` existed.
+LEGACY_CONTRASTIVE_MARGIN = "literal"
+
+
 # --------------------------------------------------------------------------- config
 
 
@@ -114,8 +151,17 @@ class ThesisModelConfig:
     #: Contrastive (negative) loss on frame-shuffled demos: on for keyframe, off for
     #: continuous demonstrations (thesis 4.2.1).
     contrastive: bool = True
-    #: Hinge margin of L_C (thesis eq. 4.2: 0.01).
+    #: How L_C's hinge margin is set (one of :data:`CONTRASTIVE_MARGINS`, see the
+    #: module docstring): ``"relative"``, ``relative_margin`` times the ordered
+    #: batch's L_total (the default: eq. 4.2's hinge at the scale of standardized
+    #: inputs), or ``"literal"``, the absolute ``margin`` of eq. 4.2 (never active
+    #: on standardized inputs).
+    contrastive_margin: str = "relative"
+    #: Absolute hinge margin of the ``"literal"`` L_C (thesis eq. 4.2: 0.01).
     margin: float = 0.01
+    #: m of the ``"relative"`` L_C: a shuffled batch must cost at least m times the
+    #: ordered one (1: not less; the thesis gives no relative value).
+    relative_margin: float = 1.0
     #: Adam settings (thesis 5.1).
     lr: float = 1e-3
     weight_decay: float = 1e-5
@@ -165,6 +211,16 @@ class ThesisModelConfig:
             raise ValueError(f"eval_every must be >= 1, got {self.eval_every}")
         if self.batch_size is not None and self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1 or None, got {self.batch_size}")
+        if self.contrastive_margin not in CONTRASTIVE_MARGINS:
+            raise ValueError(
+                f"contrastive_margin must be one of {CONTRASTIVE_MARGINS}, got "
+                f"{self.contrastive_margin!r}"
+            )
+        if not (math.isfinite(self.relative_margin) and self.relative_margin > 0):
+            raise ValueError(
+                f"relative_margin must be a positive number, got "
+                f"{self.relative_margin!r}"
+            )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
         if not (self.use_nsp or self.use_decoder):
@@ -204,10 +260,14 @@ class ThesisModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ThesisModelConfig:
+        """The config of a stored dict (:meth:`to_json`). A dict stored before
+        ``contrastive_margin`` existed was trained with the literal hinge and is
+        read as ``"literal"``."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown ThesisModelConfig fields: {unknown}")
+        data = {"contrastive_margin": LEGACY_CONTRASTIVE_MARGIN, **data}
         return cls(**data)
 
 
@@ -510,8 +570,11 @@ def thesis_losses(
 
     Returns a dict of scalar tensors: ``L1``, ``L2``, ``L3``, ``L_total`` (on B),
     ``L_total_shuffled`` (L_total on B_shuffled), ``L_C`` (= max(0, margin -
-    L_total_shuffled)) and ``L_final`` (= L_total + L_C). With
-    ``config.contrastive`` False, ``L_total_shuffled`` and ``L_C`` are 0.
+    L_total_shuffled), the margin per ``config.contrastive_margin``: ``margin``
+    or ``relative_margin * L_total`` without its gradient), ``L_C_active`` (1.0 if
+    L_C > 0, else 0.0) and ``L_final`` (= L_total + L_C). With
+    ``config.contrastive`` False, ``L_total_shuffled``, ``L_C`` and
+    ``L_C_active`` are 0.
 
     ``batch`` is in network-input units (already standardized). ``shuffled`` gives
     B_shuffled explicitly; otherwise it is drawn with :func:`shuffle_batch` from
@@ -527,12 +590,17 @@ def thesis_losses(
                 generator = torch.Generator().manual_seed(config.seed)
             shuffled = shuffle_batch(b, generator)
         shuffled_total = total_loss_terms(model, shuffled, config)["L_total"]
-        l_c = torch.clamp(config.margin - shuffled_total, min=0.0)
+        if config.contrastive_margin == "literal":
+            margin: torch.Tensor | float = config.margin
+        else:
+            margin = config.relative_margin * terms["L_total"].detach()
+        l_c = torch.clamp(margin - shuffled_total, min=0.0)
     else:
         shuffled_total = zero
         l_c = zero
     terms["L_total_shuffled"] = shuffled_total
     terms["L_C"] = l_c
+    terms["L_C_active"] = (l_c.detach() > 0).to(l_c.dtype)
     terms["L_final"] = terms["L_total"] + l_c
     return terms
 

@@ -7,15 +7,20 @@ the perception chain; the chain itself never sees it.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from lfd_drake.perception.geometry import segmentation_iou
 from lfd_drake.perception.rig import StaticCameraRig
-
-if TYPE_CHECKING:
-    from pydrake.math import RigidTransform
+from lfd_drake.perception.systems import PointCloudEncoder
+from lfd_drake.sim.scripted import GeometryOf, object_path, to_world
+from lfd_drake.sim.station import (
+    MakeControllerPlant,
+    MakeStation,
+    ResetRobot,
+    SolveInverseKinematics,
+)
 
 
 class PerceptionProbe(StaticCameraRig):
@@ -27,9 +32,6 @@ class PerceptionProbe(StaticCameraRig):
     """
 
     def __init__(self, scenario, object_name: str, pcae=None) -> None:
-        from lfd_drake.perception.systems import PointCloudEncoder
-        from lfd_drake.sim.station import MakeControllerPlant, MakeStation
-
         super().__init__(MakeStation(scenario), scenario, object_name)
         self.encoder = PointCloudEncoder(pcae) if pcae is not None else None
         self.controller_plant = MakeControllerPlant(scenario)
@@ -44,11 +46,6 @@ class PerceptionProbe(StaticCameraRig):
         X_WO: RigidTransform | None = None,
     ) -> dict:
         """Renders one view; returns images, ground truth and perception outputs."""
-        from pydrake.math import RigidTransform, RollPitchYaw
-
-        from lfd_drake.sim.scripted import GeometryOf, object_path, to_world
-        from lfd_drake.sim.station import ResetRobot, SolveInverseKinematics
-
         o = self.obj
         if X_WO is None:
             yaw = np.radians(rng.uniform(*o.yaw_range_deg))
@@ -110,9 +107,7 @@ class PerceptionProbe(StaticCameraRig):
     def Score(self, view: dict) -> dict:
         """IoU against the label image, position [cm] and yaw [deg] errors, and the
         fraction of robot points that the self-filter removed."""
-        from pydrake.math import RollPitchYaw
-
-        s = self.segmenter._stride
+        s = self.segmenter.pixel_stride()
         labels = view["label"][::s, ::s]
         valid = np.isfinite(view["depth"][::s, ::s])
         true = np.isin(labels, self.object_ids) & valid

@@ -5,7 +5,7 @@ simple surface models: boxes with a hinged lid at random angles and sizes (the
 project's own object family), plus primitives (boxes, cylinders, spheres,
 octagonal prisms, open-top containers) with random dimensions and poses.
 
-Every cloud is in the object frame ``O`` of :mod:`lfd_drake.perception.geometry`
+Every cloud is in the object frame ``O`` of :mod:`lfd_drake.perception.pose`
 (``z`` up, the table at ``z = 0``, origin at the centre of the footprint), which is
 the station's box model frame: a lid box has its front lip at ``x = -depth / 2``
 and its hinge on the back top edge at ``x = +depth / 2``; the lid opens about

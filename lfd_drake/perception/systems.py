@@ -42,13 +42,15 @@ from scipy import ndimage
 
 from lfd_drake.perception.geometry import (
     euclidean_cluster_labels,
-    footprint_height,
     inside_xy_hull,
     mask_window,
+    resample_points,
+)
+from lfd_drake.perception.pose import (
+    footprint_height,
     min_area_rectangle,
     object_pose_from_points,
     pose_to_action,
-    resample_points,
     to_object_frame,
     yaw_to_X_WO,
 )
@@ -215,6 +217,11 @@ class ObjectSegmenter(LeafSystem):
             self._CalcMask,
             prerequisites_of_calc={self._segmentation.ticket()},
         )
+
+    def pixel_stride(self) -> int:
+        """The step between the depth image's rows (and columns) it samples; the
+        ``object_mask`` is over those pixels."""
+        return self._stride
 
     def segment(
         self, depth: np.ndarray, labels: np.ndarray, X_WC: RigidTransform

@@ -35,6 +35,7 @@ def TrainGoalModel(
     eval_every: int = 50,
     latent_dim: int = 8,
     hmm_restarts: int = 3,
+    contrastive_margin: str = "relative",
     val: list[tuple[np.ndarray, np.ndarray]] | None = None,
     mrp_seed: int | None = None,
 ) -> tuple[Representation, GoalHMM, MrpValues, dict]:
@@ -54,6 +55,7 @@ def TrainGoalModel(
         eval_every=eval_every,
         latent_dim=latent_dim,
         hmm_restarts=hmm_restarts,
+        contrastive_margin=contrastive_margin,
     )
     with single_thread():
         rep = new_representation(method, mode, int(seed), settings)

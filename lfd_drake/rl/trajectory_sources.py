@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses as dc
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -43,6 +44,10 @@ def _as_pose7(pose: RigidTransform | ArrayLike) -> np.ndarray:
         return np.r_[pose.translation(), pose.rotation().ToQuaternion().wxyz()]
     p = np.asarray(pose, dtype=np.float64).reshape(7)
     return np.r_[p[:3], p[3:] / np.linalg.norm(p[3:])]
+
+
+def _same(value: Any) -> Any:
+    return value
 
 
 def _to_rigid(pose7: np.ndarray) -> RigidTransform:
@@ -79,7 +84,11 @@ class _ObjectFramePathSource(PoseTrajectorySource):
 
     The world path (``PoseTrajectorySource``'s abstract parameter) and the
     rollout it came from (a second abstract parameter) live in the context.
+    A subclass defines ``_Rollout`` and, for each of its arguments, the conversion
+    of a value given to ``SetParameters`` (``_CONVERT``).
     """
+
+    _CONVERT: dict[str, Callable[[Any], Any]] = {}
 
     def __init__(self, rollout: ObjectFrameRollout) -> None:
         super().__init__(self._MakePath(rollout))
@@ -112,6 +121,38 @@ class _ObjectFramePathSource(PoseTrajectorySource):
         """Maps the current rollout through a new ``X_WO`` (no new rollout)."""
         rollout = dc.replace(self.GetRollout(context), X_WO=RigidTransform(X_WO))
         self._SetRollout(context, rollout)
+
+    def _NewRollout(
+        self, context: Context, **given: object | None
+    ) -> ObjectFrameRollout:
+        """``SetParameters``: a rollout from ``given`` (the keyword arguments of
+        ``_Rollout``, named as the fields of :class:`ObjectFrameRollout`; each
+        None keeps the context's current value, any other is converted by
+        ``_CONVERT``) put into ``context``."""
+        cur = self.GetRollout(context)
+        arguments = {
+            name: getattr(cur, name) if value is None else self._CONVERT[name](value)
+            for name, value in given.items()
+        }
+        rollout = self._Rollout(**arguments)
+        self._SetRollout(context, rollout)
+        return rollout
+
+    @staticmethod
+    def _AddConnected(
+        builder: DiagramBuilder,
+        station: Diagram,
+        name: str,
+        source: _ObjectFramePathSource,
+        robot: str,
+    ) -> _ObjectFramePathSource:
+        """Adds ``source`` as ``{robot}.{name}``, connected to
+        ``{robot}.X_WE_desired``."""
+        source = builder.AddNamedSystem(f"{robot}.{name}", source)
+        builder.Connect(
+            source.get_output_port(), station.GetInputPort(f"{robot}.X_WE_desired")
+        )
+        return source
 
 
 class DmpTrajectorySource(_ObjectFramePathSource):
@@ -169,18 +210,29 @@ class DmpTrajectorySource(_ObjectFramePathSource):
             self._Rollout(pose_dmp.get_params(), start, goal, RigidTransform(X_WO))
         )
 
+    _CONVERT = {
+        "theta": _same,
+        "start_pose_O": _as_pose7,
+        "goal_pose_O": _as_pose7,
+        "X_WO": RigidTransform,
+    }
+
     def _Rollout(
         self,
         theta: np.ndarray,
-        start: np.ndarray,
-        goal: np.ndarray,
+        start_pose_O: np.ndarray,
+        goal_pose_O: np.ndarray,
         X_WO: RigidTransform,
     ) -> ObjectFrameRollout:
         theta = np.array(theta, dtype=np.float64).reshape(
             self._dmp.n_bases, self._dmp.n_dims
         )
         poses, _, _ = self._dmp.rollout(
-            T=self._duration, dt=self._dt, start=start, goal=goal, params=theta
+            T=self._duration,
+            dt=self._dt,
+            start=start_pose_O,
+            goal=goal_pose_O,
+            params=theta,
         )
         times = self._start_time + self._dmp.times(dt=self._dt, T=self._duration)
         return ObjectFrameRollout(
@@ -188,8 +240,8 @@ class DmpTrajectorySource(_ObjectFramePathSource):
             poses_O=np.asarray(poses, dtype=np.float64),
             X_WO=X_WO,
             theta=theta,
-            start_pose_O=start,
-            goal_pose_O=goal,
+            start_pose_O=start_pose_O,
+            goal_pose_O=goal_pose_O,
         )
 
     def SetParameters(
@@ -204,15 +256,13 @@ class DmpTrajectorySource(_ObjectFramePathSource):
         """A new rollout into ``context``: DMP parameters ``theta`` (n_bases,
         n_dims), start, goal and object pose; each ``None`` keeps the context's
         current one. Returns the rollout."""
-        cur = self.GetRollout(context)
-        rollout = self._Rollout(
-            cur.theta if theta is None else theta,
-            cur.start_pose_O if start_pose_O is None else _as_pose7(start_pose_O),
-            cur.goal_pose_O if goal_pose_O is None else _as_pose7(goal_pose_O),
-            cur.X_WO if X_WO is None else RigidTransform(X_WO),
+        return self._NewRollout(
+            context,
+            theta=theta,
+            start_pose_O=start_pose_O,
+            goal_pose_O=goal_pose_O,
+            X_WO=X_WO,
         )
-        self._SetRollout(context, rollout)
-        return rollout
 
     @staticmethod
     def AddToBuilder(
@@ -228,16 +278,12 @@ class DmpTrajectorySource(_ObjectFramePathSource):
         **kwargs: float,
     ) -> DmpTrajectorySource:
         """Adds the source and connects it to ``{robot}.X_WE_desired``."""
-        source = builder.AddNamedSystem(
-            f"{robot}.dmp_trajectory",
-            DmpTrajectorySource(
-                pose_dmp, X_WO, duration, start_pose_O, goal_pose_O, **kwargs
-            ),
+        source = DmpTrajectorySource(
+            pose_dmp, X_WO, duration, start_pose_O, goal_pose_O, **kwargs
         )
-        builder.Connect(
-            source.get_output_port(), station.GetInputPort(f"{robot}.X_WE_desired")
+        return _ObjectFramePathSource._AddConnected(
+            builder, station, "dmp_trajectory", source, robot
         )
-        return source
 
 
 class KeyframeTrajectorySource(_ObjectFramePathSource):
@@ -295,6 +341,8 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
             self._Rollout(self._model.get_params(), int(seed), RigidTransform(X_WO))
         )
 
+    _CONVERT = {"theta": _same, "seed": int, "X_WO": RigidTransform}
+
     def _Rollout(
         self, theta: np.ndarray, seed: int, X_WO: RigidTransform
     ) -> ObjectFrameRollout:
@@ -327,14 +375,7 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
         """A new rollout into ``context``: keyframe means ``theta`` (n_states, 7),
         seed and object pose; each ``None`` keeps the context's current one.
         Returns the rollout."""
-        cur = self.GetRollout(context)
-        rollout = self._Rollout(
-            cur.theta if theta is None else theta,
-            cur.seed if seed is None else int(seed),
-            cur.X_WO if X_WO is None else RigidTransform(X_WO),
-        )
-        self._SetRollout(context, rollout)
-        return rollout
+        return self._NewRollout(context, theta=theta, seed=seed, X_WO=X_WO)
 
     @staticmethod
     def AddToBuilder(
@@ -349,11 +390,7 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
         **kwargs: float | bool,
     ) -> KeyframeTrajectorySource:
         """Adds the source and connects it to ``{robot}.X_WE_desired``."""
-        source = builder.AddNamedSystem(
-            f"{robot}.keyframe_trajectory",
-            KeyframeTrajectorySource(keyframe_model, X_WO, mode, seed, **kwargs),
+        source = KeyframeTrajectorySource(keyframe_model, X_WO, mode, seed, **kwargs)
+        return _ObjectFramePathSource._AddConnected(
+            builder, station, "keyframe_trajectory", source, robot
         )
-        builder.Connect(
-            source.get_output_port(), station.GetInputPort(f"{robot}.X_WE_desired")
-        )
-        return source

@@ -45,7 +45,8 @@ VISUAL_MAX_FACES = 4000
 #: Arm joints, in order, and the two finger joints.
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-#: The home configuration of the arm [rad] (NOTES.md section 2).
+#: The home configuration of the arm [rad] (Franka's published "ready" pose;
+#: ``panda_link8`` is then at about ``[0.307, 0, 0.590]`` in the base frame).
 HOME_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
 #: Distance from ``panda_hand`` to the tool centre point between the finger pads [m].
 HAND_TO_TCP = 0.1034

@@ -15,16 +15,16 @@ Typical use::
     log.save("out/run.npz")
 
     lfd-drake replay out/run.npz --html out/run.html
+
+(``lfd-drake replay --list DIR``: :func:`ListTrajectories`.)
 """
 
 from __future__ import annotations
 
 import base64
-import contextlib
 import dataclasses as dc
 import json
 import re
-import time
 import zipfile
 from pathlib import Path
 
@@ -34,7 +34,6 @@ from pydrake.geometry import (
     MeshcatVisualizer,
     MeshcatVisualizerParams,
     Role,
-    StartMeshcat,
 )
 from pydrake.multibody.parsing import ModelDirectives, Parser, ProcessModelDirectives
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
@@ -209,38 +208,19 @@ def ReplayInMeshcat(
     return Path(html_out)
 
 
-def replay_main(args) -> int:
-    """``lfd-drake replay``: list, replay live, or export HTML."""
-    if args.list:
-        files = sorted(Path(args.list).rglob("*.npz"))
-        for f in files:
-            try:
-                log = TrajectoryLog.load(f)
-            except ValueError as e:
-                print(f"{f}  (unreadable: {e})")
-                continue
-            meta = ", ".join(
-                f"{k}={v}" for k, v in log.metadata.items() if k != "phases"
-            )
-            print(f"{f}  {log.times[-1]:.1f} s  {meta}")
-        if not files:
-            print(f"no trajectory files under {args.list}")
-        return 0
-    if not args.file:
-        raise ValueError("replay: give a trajectory FILE or --list DIR")
-    log = TrajectoryLog.load(args.file)
-    meshcat = StartMeshcat()
-    out = ReplayInMeshcat(log, meshcat, html_out=args.html, overwrite=args.overwrite)
-    if out is not None:
-        print(f"wrote {out}")
-    print(f"replaying {args.file} at {meshcat.web_url()} (use the animation slider)")
-    wait = args.wait if args.wait is not None else (0.0 if args.html else None)
-    if wait is None:
-        with contextlib.suppress(EOFError):
-            input("press Enter to quit ")
-    elif wait > 0:
-        time.sleep(wait)
-    return 0
+def ListTrajectories(directory: str | Path) -> list[str]:
+    """One line per trajectory file (``*.npz``) under ``directory``, sorted: its
+    path, duration and metadata (but its phases), or why it is unreadable."""
+    lines = []
+    for f in sorted(Path(directory).rglob("*.npz")):
+        try:
+            log = TrajectoryLog.load(f)
+        except ValueError as e:
+            lines.append(f"{f}  (unreadable: {e})")
+            continue
+        meta = ", ".join(f"{k}={v}" for k, v in log.metadata.items() if k != "phases")
+        lines.append(f"{f}  {log.times[-1]:.1f} s  {meta}")
+    return lines
 
 
 def MeshcatHtmlPaths(html: str) -> set[str]:

@@ -7,7 +7,7 @@ loaded with :func:`LoadScenario`, which layers a file and then inline YAML text 
 defaults, as ``manipulation.station.LoadScenario`` does::
 
     scenario = LoadScenario(
-        filename="diagrams/box1_open.scenario.yaml",
+        filename="diagrams/box1.scenario.yaml",
         data="random_seed: 7\\ncameras: {}",
     )
 

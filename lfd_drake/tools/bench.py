@@ -1,19 +1,52 @@
-"""Benchmarks: ``lfd-drake bench station --seconds 5 --json``.
+"""Benchmarks: ``lfd-drake bench station --seconds 5 --json``
+(:func:`run_benchmark` with :class:`~lfd_drake.tools.settings.BenchSettings`).
 
 Measured figures belong here (JSON out), not in timed tests.
 """
 
 from __future__ import annotations
 
+import cProfile
+import dataclasses as dc
+import io
 import json
 import os
+import pstats
+import resource
 import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
 
+from lfd_drake.data.load import load_dataset
+from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.demos.styles import TEACHER_STYLES
+from lfd_drake.execution import Job, backend_session, run_jobs, single_thread
+from lfd_drake.fileio import atomic_write_text
+from lfd_drake.perception.evaluate import PerceptionProbe
+from lfd_drake.perception.systems import LoadPcae
 from lfd_drake.resources import diagrams_dir, scenario_file
 from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
+from lfd_drake.tools.pretrain import LidAngleProbe
+from lfd_drake.tools.settings import (
+    BENCHMARKS,
+    BenchSettings,
+    scenario_path,
+    worker_counts,
+)
+
+__all__ = [
+    "BENCH_DATA",
+    "MakeBenchRolloutSpec",
+    "bench_perception",
+    "bench_rollouts",
+    "bench_station",
+    "bench_train",
+    "profile_rollout",
+    "run_benchmark",
+]
 
 
 def _pin_cores(cores: int) -> list[int]:
@@ -43,8 +76,6 @@ def bench_station(
     - ``render_ms_per_frame``: depth + label render time per camera sample, and
       ``render_ms`` per image kind measured alone.
     """
-    from lfd_drake.demos.episode import EpisodeRunner
-
     base = LoadScenario(filename=scenario_file)
     obj = object_name or base.objects[0].name
     cam = next(iter(base.cameras))
@@ -86,10 +117,6 @@ def bench_station(
 
 
 def _render_ms(scenario, cam: str, samples: int) -> dict:
-    from pydrake.systems.analysis import Simulator
-
-    from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
-
     station = MakeStation(scenario)
     sim = Simulator(station)
     ctx = sim.get_mutable_context()
@@ -130,10 +157,6 @@ def bench_perception(
     ``probe_views`` views per hinged-lid object and scored on the held-out third
     (a drawer's opening is in metres: left out of the probe).
     """
-    from lfd_drake.perception.evaluate import PerceptionProbe
-    from lfd_drake.perception.systems import LoadPcae
-    from lfd_drake.tools.pretrain import LidAngleProbe
-
     pcae = LoadPcae(pcae_path)
     ious, pos, yaw, ms, removed = [], [], [], [], []
     feats, angles = [], []
@@ -188,67 +211,77 @@ def bench_perception(
     }
 
 
-def bench_main(args) -> int:
+def _object_scenarios(objects: str) -> list[str]:
+    """The scenario files of the comma-separated object names ``objects``
+    (``diagrams/NAME.scenario.yaml``); raises ``FileNotFoundError`` naming those
+    missing."""
+    names = [n.strip() for n in objects.split(",") if n.strip()]
+    files = [diagrams_dir() / f"{n}.scenario.yaml" for n in names]
+    missing = [str(f) for f in files if not f.exists()]
+    if missing:
+        raise FileNotFoundError(f"objects: no scenario file {', '.join(missing)}")
+    return [str(f) for f in files]
+
+
+def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
+    """The benchmark ``what`` (one of ``BENCHMARKS``: ``station``,
+    ``perception``, ``rollouts``, ``train``) with ``settings`` (default
+    :class:`~lfd_drake.tools.settings.BenchSettings`), after pinning this process
+    to ``settings.cores`` cores (default 1; for ``rollouts`` 0: no pinning).
+    Returns its figures and ``cores``, the cores it ran on.
+
+    Raises (before pinning):
+        ValueError: an unknown benchmark or bad worker counts.
+        FileNotFoundError: an unknown scenario or object.
+    """
+    s = settings or BenchSettings()
+    if what not in BENCHMARKS:
+        raise ValueError(f"unknown benchmark '{what}' (one of {', '.join(BENCHMARKS)})")
+    scenario = scenario_path(s.scenario)
+    workers = worker_counts(s.workers) if what == "rollouts" else []
+    objects = _object_scenarios(s.objects) if what == "perception" else []
     # Rollouts spread over worker processes: no pinning unless asked.
-    default_cores = 0 if args.what == "rollouts" else 1
-    cores = _pin_cores(default_cores if args.cores is None else args.cores)
-    if args.what == "rollouts":
+    default_cores = 0 if what == "rollouts" else 1
+    cores = _pin_cores(default_cores if s.cores is None else s.cores)
+    if what == "rollouts":
         spec_options = {
-            "data": args.data,
-            "method": args.method,
-            "duration": args.duration,
-            "settle": args.settle,
-            "scenario": args.scenario,
+            "data": s.data,
+            "method": s.method,
+            "duration": s.duration,
+            "settle": s.settle,
+            "scenario": scenario,
         }
-        if args.demos is not None:
-            spec_options["demos"] = args.demos
-        if args.epochs is not None:
-            spec_options["epochs"] = args.epochs
-        workers = [int(w) for w in str(args.workers).split(",") if w.strip()]
-        if not workers or min(workers) < 1:
-            raise ValueError(
-                f"--workers: positive counts like 1,2, got {args.workers!r}"
-            )
-        spec, info = _timed_spec(seed=args.seed, **spec_options)
+        if s.demos is not None:
+            spec_options["demos"] = s.demos
+        if s.epochs is not None:
+            spec_options["epochs"] = s.epochs
+        spec, info = _timed_spec(seed=s.seed, **spec_options)
         results = bench_rollouts(
             workers,
-            backend=args.backend,
-            address=args.address,
-            rollouts=args.rollouts,
-            seed=args.seed,
+            backend=s.backend,
+            address=s.address,
+            rollouts=s.rollouts,
+            seed=s.seed,
             spec=spec,
         )
         results.update(info)
-        if args.profile:
-            results["profile"] = profile_rollout(spec, args.profile, seed=args.seed)
-    elif args.what == "train":
+        if s.profile:
+            results["profile"] = profile_rollout(spec, s.profile, seed=s.seed)
+    elif what == "train":
         results = bench_train(
-            data=args.data,
-            demos=20 if args.demos is None else args.demos,
-            epochs=400 if args.epochs is None else args.epochs,
-            seed=args.seed,
+            data=s.data,
+            demos=20 if s.demos is None else s.demos,
+            epochs=400 if s.epochs is None else s.epochs,
+            seed=s.seed,
         )
-    elif args.what == "station":
-        results = bench_station(args.scenario, seconds=args.seconds, seed=args.seed)
-    elif args.what == "perception":
-        names = [n.strip() for n in args.objects.split(",") if n.strip()]
-        files = [diagrams_dir() / f"{n}.scenario.yaml" for n in names]
-        missing = [str(f) for f in files if not f.exists()]
-        if missing:
-            raise SystemExit(f"--objects: no scenario file {', '.join(missing)}")
-        files = [str(f) for f in files]
+    elif what == "station":
+        results = bench_station(scenario, seconds=s.seconds, seed=s.seed)
+    else:
         results = bench_perception(
-            files, views=args.views, seed=args.seed, pcae_path=args.pcae
+            objects, views=s.views, seed=s.seed, pcae_path=s.pcae
         )
-    else:
-        raise SystemExit(f"unknown benchmark '{args.what}'")
     results["cores"] = cores
-    if args.json:
-        print(json.dumps(results))
-    else:
-        for k, v in results.items():
-            print(f"{k:34s} {v}")
-    return 0
+    return results
 
 
 # --------------------------------------------------------------------------- rollouts
@@ -262,15 +295,11 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
     the first ``n`` positives of ``data/BENCH_DATA.h5`` when that file exists,
     else ``n`` demonstrations recorded now (the ``quick`` teacher, perception in
     the loop). Returns them and a description of where they came from."""
-    from pathlib import Path
-
-    from lfd_drake import rl
+    from lfd_drake import rl  # torch
 
     root = Path(data) if data is not None else Path("data") / "standard"
     path = root / f"{BENCH_DATA}.h5"
     if path.exists():
-        from lfd_drake.data.load import load_dataset
-
         found = load_dataset(
             root, "box1", "open", "continuous", "positive", clouds=False
         )
@@ -283,8 +312,6 @@ def _bench_positives(data: str | None, n: int, seed: int) -> tuple[list, list, s
         ]
         where = f"{path}: first {n} positives"
         return pairs, rl.ActionDemosFromDataset(demos), where
-    from lfd_drake.demos.styles import TEACHER_STYLES
-
     scenario = LoadScenario(
         filename=scenario_file("box1"),
         data="cameras: {camera: {rgb: false}}",
@@ -321,9 +348,7 @@ def MakeBenchRolloutSpec(
     the station of ``scenario`` (default ``diagrams/box1.scenario.yaml``; e.g.
     ``box1_fast.scenario.yaml`` for its 320x240 camera). The goal model's
     quality does not matter for speed; its architecture does."""
-    import dataclasses as dc
-
-    from lfd_drake import rl
+    from lfd_drake import rl  # torch
 
     pairs, action_demos, where = _bench_positives(data, demos, seed)
     rep, hmm, values, _ = rl.TrainGoalModel(
@@ -371,9 +396,7 @@ def _timed_spec(**options) -> tuple[object, dict]:
 
 def _bench_rollout_job(spec, theta, rng_seed: list[int]) -> dict:
     """One rollout in a worker (diagram built once per worker) and what it cost."""
-    import resource
-
-    from lfd_drake import rl
+    from lfd_drake import rl  # torch
 
     cpu = time.process_time()
     res = rl.RolloutJob(spec, theta, rng_seed, keep_trajectory=False)
@@ -394,13 +417,7 @@ def profile_rollout(spec, path: str | Path, *, seed: int = 0) -> dict:
     ``[seed, 7, 1]``: stats sorted by cumulative and by own time written to
     ``path`` (atomically; an existing file is an error). Returns the rollout's
     figures and the path."""
-    import cProfile
-    import io
-    import pstats
-
-    from lfd_drake import rl
-    from lfd_drake.execution import single_thread
-    from lfd_drake.fileio import atomic_write_text
+    from lfd_drake import rl  # torch
 
     path = Path(path)
     if path.exists():
@@ -453,8 +470,6 @@ def bench_rollouts(
     machine's load average is reported with the numbers: a busy machine slows
     every figure.
     """
-    from lfd_drake.execution import Job, backend_session, run_jobs
-
     info: dict = {}
     if spec is None:
         spec, info = _timed_spec(seed=seed, **spec_options)
@@ -556,8 +571,7 @@ def bench_train(
     dataset's ``box1_open_continuous`` when present), single-threaded, no
     validation selection; then the goal HMM's fit (``hmm_restarts`` restarts)
     on the latents."""
-    from lfd_drake.execution import single_thread
-    from lfd_drake.learning.pipeline import (
+    from lfd_drake.learning.pipeline import (  # torch
         GoalModelSettings,
         new_goal_hmm,
         new_representation,

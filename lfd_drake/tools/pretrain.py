@@ -58,7 +58,8 @@ def RenderObjectClouds(
     """
     from pydrake.math import RigidTransform, RollPitchYaw
 
-    from lfd_drake.perception.geometry import resample_points, to_object_frame
+    from lfd_drake.perception.geometry import resample_points
+    from lfd_drake.perception.pose import to_object_frame
     from lfd_drake.perception.systems import (
         ObjectPoseEstimator,
         ObjectSegmenter,
@@ -131,17 +132,10 @@ def RenderObjectClouds(
     }
 
 
-def BuildCorpus(
-    n_per_object: int,
-    n_synthetic: int,
-    seed: int,
-    n_points: int = 2048,
-    objects: tuple[str, ...] = ("box1", "box2"),
-    progress: bool = True,
-) -> dict:
-    """Rendered clouds of each object plus synthetic primitives, with labels."""
-    from lfd_drake.perception.shapes import make_corpus
-
+def _render_objects(
+    objects: tuple[str, ...], n_per_object: int, seed: int, n_points: int, progress
+) -> tuple[list, list, list]:
+    """Clouds, kinds and lid angles of each object (object ``i``: ``seed + 1000 i``)."""
     parts, kinds, angles = [], [], []
     for i, name in enumerate(objects):
         r = RenderObjectClouds(
@@ -155,6 +149,23 @@ def BuildCorpus(
         parts.append(r["clouds"])
         kinds += [name] * len(r["clouds"])
         angles.append(r["lid_angles"])
+    return parts, kinds, angles
+
+
+def BuildCorpus(
+    n_per_object: int,
+    n_synthetic: int,
+    seed: int,
+    n_points: int = 2048,
+    objects: tuple[str, ...] = ("box1", "box2"),
+    progress: bool = True,
+) -> dict:
+    """Rendered clouds of each object plus synthetic primitives, with labels."""
+    from lfd_drake.perception.shapes import make_corpus
+
+    parts, kinds, angles = _render_objects(
+        objects, n_per_object, seed, n_points, progress
+    )
     if n_synthetic:
         syn = make_corpus(n_synthetic, n_points, seed + 99)
         parts.append(np.asarray(syn.clouds, dtype=np.float32))
@@ -269,19 +280,9 @@ def HeldOutProbeSet(
 ) -> dict:
     """Rendered box1/box2 views (as :func:`BuildCorpus` renders them, other seeds)
     for the lid-angle probe of weights that never trained on them."""
-    parts, kinds, angles = [], [], []
-    for i, name in enumerate(("box1", "box2")):
-        r = RenderObjectClouds(
-            diagrams_dir() / f"{name}.scenario.yaml",
-            name,
-            n_per_object,
-            seed + 1000 * i,
-            n_points,
-            progress,
-        )
-        parts.append(r["clouds"])
-        kinds += [name] * len(r["clouds"])
-        angles.append(r["lid_angles"])
+    parts, kinds, angles = _render_objects(
+        ("box1", "box2"), n_per_object, seed, n_points, progress
+    )
     return {
         "clouds": np.concatenate(parts),
         "kinds": np.array(kinds),

@@ -1,13 +1,33 @@
-"""What the robot sees: the camera's RGB, depth and label images side by side."""
+"""What the robot sees: the camera's RGB, depth and label images side by side
+(``lfd-drake render``: :func:`RenderCameraFigure`)."""
 
 from __future__ import annotations
 
+import dataclasses as dc
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
+from scipy import ndimage
 
 from lfd_drake.fileio import save_figure
+from lfd_drake.perception.systems import (
+    ObjectPoseEstimator,
+    ObjectSegmenter,
+    PoseConfigFor,
+    RobotLabels,
+    SegmentationConfigFor,
+)
 from lfd_drake.sim.scenario import LoadScenario, Scenario
+from lfd_drake.sim.station import GetPlant, MakeStation, RandomizeObjects, ResetRobot
+from lfd_drake.tools.settings import RenderSettings, scenario_path
+
+__all__ = [
+    "CaptureCameraImages",
+    "RenderCameraFigure",
+    "RenderResult",
+    "SaveCameraFigure",
+]
 
 
 def CaptureCameraImages(
@@ -24,10 +44,6 @@ def CaptureCameraImages(
     float32 [m] with the noise model, ``depth_clean``, ``label`` (H, W) int16 and
     ``X_WO`` per object; plus ``station`` and ``context`` for further queries.
     """
-    from pydrake.systems.analysis import Simulator
-
-    from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
-
     if camera not in scenario.cameras:
         raise ValueError(
             f"camera '{camera}' is not in the scenario (cameras: "
@@ -97,8 +113,6 @@ def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
         ax.set_title(key)
         ax.axis("off")
     if "segmentation" in images:
-        from scipy import ndimage
-
         # Depth dropout leaves pinholes in the mask; close them for display.
         seg = ndimage.binary_fill_holes(
             ndimage.binary_closing(images["segmentation"], iterations=2)
@@ -118,14 +132,6 @@ def SaveCameraFigure(images: dict, out: str | Path, title: str = "") -> Path:
 def _add_segmentation(images: dict, scenario, camera: str) -> None:
     """Runs the perception chain on the captured frame; adds the object mask and
     the projected bounding box (perceived pose, known footprint, seen height)."""
-    from lfd_drake.perception.systems import (
-        ObjectPoseEstimator,
-        ObjectSegmenter,
-        PoseConfigFor,
-        RobotLabels,
-        SegmentationConfigFor,
-    )
-
     station, context = images["station"], images["context"]
     name = scenario.objects[0].name
     seg = ObjectSegmenter(
@@ -164,32 +170,48 @@ def _add_segmentation(images: dict, scenario, camera: str) -> None:
     images["bounding_box_uv"] = [uv[[a, b]] for a, b in edges]
 
 
-def render_main(args) -> int:
-    scenario = LoadScenario(filename=args.scenario, data=args.data)
-    openings = {}
-    for item in args.opening or []:
-        name, _, value = item.partition("=")
-        if not value:
-            raise SystemExit(f"--opening expects NAME=VALUE, got '{item}'")
-        openings[name] = float(value)
-    images = CaptureCameraImages(
-        scenario, camera=args.camera, seed=args.seed, openings=openings
-    )
-    if getattr(args, "segmentation", False):
-        _add_segmentation(images, scenario, args.camera)
-    path = SaveCameraFigure(images, args.out, title=f"{args.scenario} seed {args.seed}")
-    stats = {}
-    if "label" in images and "depth" in images:
-        station = images["station"]
-        from lfd_drake.sim.station import GetPlant
+@dc.dataclass
+class RenderResult:
+    """What :func:`RenderCameraFigure` wrote and saw."""
 
-        plant = GetPlant(station)
+    #: The PNG written.
+    path: Path
+    #: :func:`CaptureCameraImages`' images (plus ``segmentation`` and
+    #: ``bounding_box_uv`` when asked for).
+    images: dict
+    #: Per object: pixels on its label with a depth reading (none without a depth
+    #: and a label image).
+    depth_pixels: dict[str, int]
+
+
+def RenderCameraFigure(settings: RenderSettings) -> RenderResult:
+    """Renders one frame of ``settings.camera`` (:func:`CaptureCameraImages`), with
+    the segmented object overlaid if asked, and writes it as a PNG
+    (:func:`SaveCameraFigure`, titled with the scenario file and the seed).
+
+    Raises:
+        FileNotFoundError: no such scenario file or packaged name.
+        ValueError: a bad scenario (naming file and field) or camera.
+    """
+    filename = scenario_path(settings.scenario)
+    scenario = LoadScenario(filename=filename, data=settings.data)
+    images = CaptureCameraImages(
+        scenario,
+        camera=settings.camera,
+        seed=settings.seed,
+        openings=dict(settings.openings),
+    )
+    if settings.segmentation:
+        _add_segmentation(images, scenario, settings.camera)
+    path = SaveCameraFigure(
+        images, settings.out, title=f"{filename} seed {settings.seed}"
+    )
+    depth_pixels = {}
+    if "label" in images and "depth" in images:
+        plant = GetPlant(images["station"])
         for obj in scenario.objects:
             instance = plant.GetModelInstanceByName(obj.name)
             ids = [int(b) for b in plant.GetBodyIndices(instance)]
             mask = np.isin(images["label"], ids) & np.isfinite(images["depth"])
-            stats[obj.name] = int(mask.sum())
-    print(f"wrote {path}")
-    for name, n in stats.items():
-        print(f"  {name}: {n} depth pixels on its label")
-    return 0
+            depth_pixels[obj.name] = int(mask.sum())
+    return RenderResult(path=path, images=images, depth_pixels=depth_pixels)
