@@ -258,8 +258,8 @@ class RlSettings:
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
     #: x 1.41) because a handful of demos of one teacher vary little.
     exploration_scale: float = _opt(2.0, "factor of the initial exploration")
-    #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum of the
-    #: keyframes' POMRP rewards (the thesis), their mean, or the last one.
+    #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
+    #: of the keyframes' POMRP rewards (the thesis), their mean, or the last one.
     keyframe_return: str = _opt(
         "sum",
         "keyframe mode's return from the keyframes' rewards",
