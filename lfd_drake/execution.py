@@ -21,14 +21,19 @@ seed, so its result does not depend on the backend or the worker count.
 
 Failures never take the batch down:
 
-- a job that raises gives ``JobResult.error`` (``"TypeName: message"``) with its
-  seed and traceback, the other jobs complete;
+- a job that raises an ``Exception`` gives ``JobResult.error`` (``"TypeName:
+  message"``) with its seed and traceback, the other jobs complete;
 - a worker that dies (segfault, ``os._exit``, the OOM killer) breaks a local pool:
   the jobs that finished are kept, the ones that had not started are re-run in a
   fresh pool, and the ones that had started are re-run *alone*, each in a
   one-process pool, so the crash is pinned on the job that causes it
   (``"WorkerCrashed: exit code 3"``) while the innocent ones complete. On Ray, tasks
   run with ``max_retries=0`` and ``ray.exceptions.*`` become errors.
+
+A stop is not a failure: ``KeyboardInterrupt`` (Ctrl-C) or ``SystemExit`` (SIGTERM
+with :func:`exit_on_sigterm`, or a job's ``sys.exit``) inside a job ends the whole
+run and propagates to the caller, on every backend (the local pool's workers are
+killed); the jobs finished before it are in the resume journal.
 
 A batch started by a job of the local or Ray backend with ``backend="local"`` runs
 serially inside that worker (the outer batch already keeps the cores busy; no
@@ -197,7 +202,8 @@ _IN_WORKER = False
 
 def _execute(job: Job, marker: str | None = None, worker: bool = False) -> JobResult:
     """Runs one job where it lands (worker or main process); never raises for an
-    ``Exception`` of the job. ``marker``: a file created when the job starts (the
+    ``Exception`` of the job (``KeyboardInterrupt`` and ``SystemExit`` stop the
+    run: they propagate). ``marker``: a file created when the job starts (the
     local backend blames a crash on the jobs that had started). ``worker``: this
     is a worker process (nested ``local`` batches then run serially in it)."""
     global _IN_WORKER
@@ -209,7 +215,7 @@ def _execute(job: Job, marker: str | None = None, worker: bool = False) -> JobRe
     try:
         with single_thread():
             value = job.fn(**job.kwargs)
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - this job's failure
+    except Exception as exc:  # noqa: BLE001 - this job's failure
         return JobResult(
             key=job.key,
             seed=job.seed,

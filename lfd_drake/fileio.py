@@ -14,6 +14,8 @@ compressed or not), :func:`atomic_torch_save` (``torch.save``) and
 :func:`save_figure` (a matplotlib figure as PNG).
 :func:`save_tagged_pickle` / :func:`load_tagged_pickle` are the format of the
 fitted models saved by pickle: ``{"kind": <class name>, "model": <object>}``.
+:func:`yaml_error_message` is the one line of a YAML syntax error for the readers
+of YAML files (scenarios, dataset definitions).
 """
 
 from __future__ import annotations
@@ -47,12 +49,20 @@ def atomic_open(
 
     Raises:
         FileExistsError: ``path`` exists and ``overwrite`` is false.
+        IsADirectoryError: ``path`` is a directory.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a directory; give a file name")
     if not overwrite and path.exists():
         raise FileExistsError(f"{path}: exists; pass overwrite=True to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(
+            dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+        )
+    except OSError as e:  # named after the target, not the temporary file
+        raise type(e)(e.errno, e.strerror, str(path)) from e
     try:
         with os.fdopen(fd, "wb") as f:
             yield f
@@ -202,3 +212,16 @@ def save_figure(
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight" if tight else None)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def yaml_error_message(where: str, exc: BaseException) -> str:
+    """``where: YAML syntax error at line L, column C: problem`` for PyYAML's
+    ``yaml.YAMLError`` ``exc`` (its ``problem_mark``, 0-based, when it has one)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc)
+    if mark is None:
+        return f"{where}: YAML syntax error: {problem}"
+    return (
+        f"{where}: YAML syntax error at line {mark.line + 1}, column "
+        f"{mark.column + 1}: {problem}"
+    )

@@ -105,6 +105,8 @@ def _named_or_path(
     path = Path(name_or_path)
     if path.is_file():
         return path
+    if path.is_dir():
+        raise ResourceError(f"{path}: is a directory, not a {what} file")
     text = os.fspath(name_or_path)
     if os.sep not in text and "/" not in text:
         name = text[: -len(suffix)] if text.endswith(suffix) else text

@@ -240,7 +240,8 @@ def test_round_trip_varying_lengths(tmp_path):
     with pytest.raises(KeyError):
         s.load([3])
     with h5py.File(path, "r") as f:
-        assert f.attrs["schema"] == "lfd_drake.demos"
+        # Fixed-length utf-8 (in the checksummed header): h5py gives bytes.
+        assert f.attrs["schema"] == b"lfd_drake.demos"
         assert f.attrs["schema_version"] == SCHEMA_VERSION
         assert sorted(f) == ["demo_00000", "demo_00001", "demo_00002", "demo_00005"]
         assert f["demo_00001/features"].compression == "gzip"
@@ -655,7 +656,7 @@ def test_one_recording_per_directory_and_readers_warn_while_it_writes(tmp_path, 
         warnings.simplefilter("error")
         assert load_dataset(tmp_path) == []
         summary = RecordSet(tmp_path, [], progress=False)
-    assert summary == {"recorded": 0, "skipped": 0, "failed": []}
+    assert summary == {"recorded": 0, "skipped": 0, "failed": [], "damaged": []}
     assert not lock_held(lock)  # released when the recording ends
 
 

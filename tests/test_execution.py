@@ -107,17 +107,26 @@ def serial_reference():
 
 
 def test_serial_reports_failures_with_seed(serial_reference):
-    jobs = _pendulum_jobs([0, 1]) + [
-        Job("bad", failing_job, {"seed": 7}, seed=7),
-        Job("exit", exiting_job, {"seed": 8}, seed=8),
-    ]
+    jobs = _pendulum_jobs([0, 1]) + [Job("bad", failing_job, {"seed": 7}, seed=7)]
     res = run_jobs(jobs)
-    assert [r.ok for r in res] == [True, True, False, False]
+    assert [r.ok for r in res] == [True, True, False]
     assert res[2].seed == 7 and res[2].key == "bad"
     assert res[2].error == "ValueError: diverged at seed 7"
     assert any("failing_job" in line for line in res[2].traceback)
-    assert res[3].error == "SystemExit: 2" and res[3].seed == 8
     _assert_same(res[:2], serial_reference[:2])
+
+
+@pytest.mark.parametrize("backend", ["serial", "local"])
+def test_a_stop_inside_a_job_ends_the_run_and_propagates(tmp_path, backend):
+    # SystemExit (SIGTERM via exit_on_sigterm, sys.exit) is a stop, not a job
+    # failure: the run ends there, what finished before it is journaled.
+    journal = tmp_path / "journal.jsonl"
+    jobs = _pendulum_jobs([0]) + [Job("exit", exiting_job, {"seed": 8}, seed=8)]
+    with pytest.raises(SystemExit) as info:
+        run_jobs(jobs, backend=backend, workers=1, resume=journal)
+    assert info.value.code == 2
+    if backend == "serial":
+        assert list(read_journal(journal)) == ["pend/0"]
 
 
 def test_local_two_workers_same_results_and_survives_crash(serial_reference):
@@ -227,8 +236,10 @@ def test_bad_arguments_and_cli_options():
     assert options([]) == {"backend": "serial", "workers": 1, "address": None}
     opts = options(["--address", "auto"])
     assert opts == {"backend": "ray", "workers": 1, "address": "auto"}
-    with pytest.raises(ValueError, match="workers must be >= 1"):
+    with pytest.raises(SystemExit):  # the option's bound: an argparse error
         options(["--workers", "0"])
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        Execution(workers=0).execution()
 
 
 _SIGTERM_SCRIPT = """

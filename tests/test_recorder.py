@@ -275,3 +275,45 @@ def test_dataset_build_records_resumes_and_keeps_its_definition(
     assert f"than {dataset_spec_file('small')}" in capsys.readouterr().err
     assert main(["dataset", "build", "nosuch", "--out", str(out), *pcae]) == 2
     assert "known: small, standard" in capsys.readouterr().err
+
+
+def test_resume_records_a_damaged_demo_again_and_keeps_the_rest(recorded, tmp_path):
+    """A demo whose stored features fail their checksum is not done: a resumed
+    recording records it again (the same demo: same seed) and keeps the others."""
+    import shutil
+
+    import h5py
+
+    out, jobs, _ = recorded
+    copy = tmp_path / "demos"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns(".*"))
+    path = copy / "box1_open_keyframe.h5"
+    with h5py.File(path) as f:
+        offset = f["demo_00001/features"].id.get_chunk_info(0).byte_offset
+    data = bytearray(path.read_bytes())
+    data[offset + 8 : offset + 40] = np.random.default_rng(0).bytes(32)
+    path.write_bytes(bytes(data))
+    assert [e.group for e in _errors_of(copy)] == ["demo_00001"]
+
+    again = RecordSet(copy, jobs, progress=False)
+    assert again["recorded"] == 1 and again["skipped"] == 7
+    (damaged,) = again["damaged"]
+    assert "demo_00001" in damaged and "features" in damaged
+    assert _errors_of(copy) == []
+    before = {(d.mode, d.demo_index): d for d in load_dataset(out)}
+    after = {(d.mode, d.demo_index): d for d in load_dataset(copy, strict=True)}
+    assert before.keys() == after.keys()
+    for key, d in after.items():
+        b = before[key]
+        if key == ("keyframe", 1):  # recorded again (as the same-seed test)
+            np.testing.assert_allclose(d.q, b.q, atol=1e-9)
+            np.testing.assert_allclose(d.features, b.features, atol=1e-5)
+        else:  # kept as they were, provenance included
+            np.testing.assert_array_equal(d.features, b.features)
+            assert d.params == b.params
+
+
+def _errors_of(directory) -> list:
+    errors: list = []
+    summarize(directory, errors=errors)
+    return errors

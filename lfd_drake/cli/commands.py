@@ -1,5 +1,6 @@
 """The parsers of the tool and data commands: ``render``, ``replay``, ``bench``,
-``pretrain-pcae``, ``record`` and ``dataset summary | build | plot | features``.
+``pretrain-pcae``, ``record`` and ``dataset summary | verify | build | plot |
+features``.
 
 Each command is the function that adds its options, decorated with its name and
 handler (:func:`lfd_drake.cli.options.command`); its docstring is the command's
@@ -14,7 +15,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from lfd_drake.cli.options import EXECUTION_TITLE, add_commands, add_options, command
+from lfd_drake.cli.options import (
+    EXECUTION_TITLE,
+    add_commands,
+    add_options,
+    command,
+    number,
+)
 from lfd_drake.experiments.settings import FEATURES, MODES, Execution
 from lfd_drake.tools.settings import BENCHMARKS, BenchSettings, RenderSettings
 
@@ -25,7 +32,9 @@ TOOLS = "lfd_drake.cli.tool_commands"
 PRETRAIN = "lfd_drake.tools.pretrain"
 DATASET = "lfd_drake.cli.dataset_commands"
 #: Help of the ``--pcae`` options of the dataset commands.
-PCAE_HELP = "PCAE weights: a file, or task | generic (default: task)"
+PCAE_HELP = (
+    "PCAE weights: a file, or task | generic (default: $LFD_DRAKE_PCAE, else task)"
+)
 
 
 def opening(text: str) -> tuple[str, float]:
@@ -61,7 +70,7 @@ def _replay(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace OUT")
     p.add_argument(
         "--wait",
-        type=float,
+        type=number(float),
         default=None,
         help="seconds to keep the live Meshcat up "
         "(default: until Enter, 0 with --html)",
@@ -138,13 +147,24 @@ def _record(p: argparse.ArgumentParser) -> None:
     """record simulated demonstrations (positives and near-misses)"""
     p.add_argument("--object", default="box1", help="comma-separated, e.g. box1,box2")
     p.add_argument("--skill", default="open", help="open, close or open,close")
-    p.add_argument("--mode", default="keyframe", help="keyframe, continuous or both")
-    p.add_argument("--positives", type=int, default=4)
-    p.add_argument("--near-misses", type=int, default=4)
-    p.add_argument("--teachers", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=float, default=10.0, help="continuous rate [Hz]")
-    p.add_argument("--cloud-points", type=int, default=0, help="also store clouds")
+    p.add_argument(
+        "--mode",
+        default="keyframe",
+        help="keyframe, continuous or keyframe,continuous",
+    )
+    p.add_argument("--positives", type=number(int), default=4)
+    p.add_argument("--near-misses", type=number(int), default=4)
+    p.add_argument("--teachers", type=number(int, min=1), default=3)
+    p.add_argument("--seed", type=number(int), default=0)
+    p.add_argument(
+        "--rate",
+        type=number(float, positive=True),
+        default=10.0,
+        help="continuous rate [Hz]",
+    )
+    p.add_argument(
+        "--cloud-points", type=number(int), default=0, help="also store clouds"
+    )
     _recording(p, "dataset directory")
 
 
@@ -155,6 +175,12 @@ def _summary(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--json", action="store_true", help='print {"sets": [...], "errors": [...]}'
     )
+
+
+@command("verify", f"{DATASET}:verify_main")
+def _verify(p: argparse.ArgumentParser) -> None:
+    """read everything in DIR, checking it for damage (exit 1 if any)"""
+    p.add_argument("dir", metavar="DIR", help="dataset directory")
 
 
 @command("build", f"{DATASET}:build_main")
@@ -191,15 +217,20 @@ def _features(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", default=None)
     p.add_argument("--skill", default=None)
     p.add_argument("--mode", default=None, choices=MODES)
-    p.add_argument("--max-demos", type=int, default=None, help="per set (for checks)")
+    p.add_argument(
+        "--max-demos",
+        type=number(int, min=1),
+        default=None,
+        help="per set (for checks)",
+    )
     _pcae(p)
     _overwrite(p, "recompute demos already computed")
     p.add_argument("--json", action="store_true", help="no progress bar")
 
 
 def add_data_commands(sub: Any) -> None:
-    """``record`` and ``dataset summary | build | plot | features``."""
+    """``record`` and ``dataset summary | verify | build | plot | features``."""
     add_commands(sub, (_record,))
     p = sub.add_parser("dataset", help="inspect the demonstration dataset")
     dsub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
-    add_commands(dsub, (_summary, _build, _plot, _features))
+    add_commands(dsub, (_summary, _verify, _build, _plot, _features))

@@ -1,5 +1,5 @@
 """The handlers of the dataset commands of ``lfd-drake``: ``record``, ``dataset
-summary | build | plot | features`` and ``experiment fig6-3`` (the Figure 6.3
+summary | verify | build | plot | features`` and ``experiment fig6-3`` (the Figure 6.3
 feature comparison).
 
 Each ``*_main`` takes the parsed arguments (declared in :mod:`lfd_drake.cli.commands`
@@ -20,34 +20,61 @@ from lfd_drake.data.feature_comparison import compare_features, format_compariso
 from lfd_drake.data.format import DatasetFileError
 from lfd_drake.data.plots import plot_lid_angles
 from lfd_drake.data.summary import format_summary_table, summarize
+from lfd_drake.data.verify import verify_dataset
 from lfd_drake.demos.build import BuildDataset
 from lfd_drake.demos.outcome import SuccessThreshold
 from lfd_drake.demos.recorder import MakeJobs, RecordSet
-from lfd_drake.experiments.settings import Execution
+from lfd_drake.experiments.settings import MODES, Execution
 from lfd_drake.resources import dataset_spec_file
-from lfd_drake.sim.scripted import DRAWER_GEOMETRY
+from lfd_drake.sim.scripted import DRAWER_GEOMETRY, OBJECT_GEOMETRY
 from lfd_drake.tools.features import compute_dataset_features
 
 __all__ = [
     "build_main",
+    "demos_kept",
     "features_main",
     "fig6_3_main",
     "plot_main",
     "record_main",
     "summary_main",
+    "verify_main",
 ]
 
 
 # --------------------------------------------------------------------------- record
 
 
+def _list_option(args: argparse.Namespace, name: str, known: list[str]) -> list[str]:
+    """The comma-separated values of ``--NAME``, each one of ``known`` (else a
+    ``ValueError`` naming the flag and the known values)."""
+    values = [v.strip() for v in getattr(args, name).split(",")]
+    bad = [v for v in values if v not in known]
+    if bad or not values:
+        raise ValueError(
+            f"--{name}: unknown {', '.join(map(repr, bad)) or 'empty value'}; "
+            f"expects comma-separated of {', '.join(known)}"
+        )
+    return values
+
+
+def demos_kept(out: str | Path) -> str:
+    """The line an interrupted ``record`` / ``dataset build`` ends with: how many
+    demos ``out`` holds."""
+    if not Path(out).is_dir():
+        return f"nothing was written to {out}"
+    n = sum(r.n_positive + r.n_near_miss for r in summarize(out, errors=[]))
+    return f"{n} demos kept in {out}; re-run the same command to resume"
+
+
 def record_main(args: argparse.Namespace) -> int:
     """``lfd-drake record --object O[,O] --skill S[,S] --mode M[,M] ... --out DIR``:
     records every object x skill x mode set (:func:`RecordSet`), prints the counts
-    as JSON; returns 1 when some demo failed."""
-    modes = args.mode.split(",")
-    objects = args.object.split(",")
-    skills = args.skill.split(",")
+    as JSON; returns 1 when some demo failed. Every option is checked before
+    anything is written."""
+    objects_known = sorted([*OBJECT_GEOMETRY, *DRAWER_GEOMETRY])
+    modes = _list_option(args, "mode", list(MODES))
+    objects = _list_option(args, "object", objects_known)
+    skills = _list_option(args, "skill", ["open", "close"])
     jobs = []
     for obj in objects:
         for skill in skills:
@@ -69,14 +96,18 @@ def record_main(args: argparse.Namespace) -> int:
                 )
     t = time.time()
     opts = from_args(Execution, args).execution()
-    summary = RecordSet(
-        args.out,
-        jobs,
-        n_jobs=opts["workers"],
-        backend=opts["backend"],
-        address=opts["address"],
-        overwrite=args.overwrite,
-    )
+    try:
+        summary = RecordSet(
+            args.out,
+            jobs,
+            n_jobs=opts["workers"],
+            backend=opts["backend"],
+            address=opts["address"],
+            overwrite=args.overwrite,
+        )
+    except (KeyboardInterrupt, SystemExit) as e:
+        e.add_note(demos_kept(args.out))
+        raise
     summary["seconds"] = round(time.time() - t, 1)
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
@@ -107,6 +138,18 @@ def summary_main(args: argparse.Namespace) -> int:
     return 1 if errors else 0
 
 
+def verify_main(args: argparse.Namespace) -> int:
+    """``lfd-drake dataset verify DIR``: reads everything in DIR
+    (:func:`~lfd_drake.data.verify.verify_dataset`); prints one ``error:`` line per
+    damaged file or demo (stderr) and a summary line (stdout). Returns 1 on any
+    damage, else 0."""
+    report = verify_dataset(args.dir)
+    for e in report.errors:
+        print(f"error: {e}", file=sys.stderr)
+    print(report.summary_line())
+    return 0 if report.ok else 1
+
+
 def plot_main(args: argparse.Namespace) -> int:
     """``lfd-drake dataset plot DIR --object O --skill S --mode M --out PNG``."""
     threshold = SuccessThreshold(args.skill, args.object)
@@ -129,14 +172,18 @@ def build_main(args: argparse.Namespace) -> int:
     [--address A] [--replays]``: SPEC is a packaged definition (``standard``) or a
     definition file (:func:`lfd_drake.resources.dataset_spec_file`); prints the
     counts as JSON; returns 1 when some demo failed."""
-    summary = BuildDataset(
-        dataset_spec_file(args.spec),
-        args.out,
-        replays=args.replays,
-        pcae_path=args.pcae,
-        overwrite=args.overwrite,
-        **from_args(Execution, args).execution(),
-    )
+    try:
+        summary = BuildDataset(
+            dataset_spec_file(args.spec),
+            args.out,
+            replays=args.replays,
+            pcae_path=args.pcae,
+            overwrite=args.overwrite,
+            **from_args(Execution, args).execution(),
+        )
+    except (KeyboardInterrupt, SystemExit) as e:
+        e.add_note(demos_kept(args.out))
+        raise
     print(json.dumps(summary, indent=2))
     return 1 if summary["failed"] else 0
 

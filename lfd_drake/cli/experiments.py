@@ -23,6 +23,7 @@ from lfd_drake.cli.options import (
     add_commands,
     add_options,
     command,
+    number,
 )
 from lfd_drake.experiments.settings import (
     Execution,
@@ -138,8 +139,10 @@ def _reward_ranking(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="dataset directory")
     p.add_argument("task", help="e.g. box1_open_keyframe")
     p.add_argument("--method", default="ours", choices=["ours", "pca", "umap"])
-    p.add_argument("--train", type=int, default=8, help="training positives")
-    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument(
+        "--train", type=number(int, min=1), default=8, help="training positives"
+    )
+    p.add_argument("--seeds", type=number(int, min=1), default=2)
     p.add_argument("--json", action="store_true")
 
 

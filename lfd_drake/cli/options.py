@@ -6,8 +6,12 @@ A dataclass field is an option when its ``metadata`` has a ``help``
 them that way). The metadata may also give ``flag`` (a name or a tuple of names;
 default ``--field-name``), ``choices``, ``metavar``, ``parse`` (a function from the
 option's text to the field's value; its ``ValueError`` or ``OSError`` is reported
-as argparse reports a bad value) and ``group`` (the title of the argument group the
-option goes in). The type comes from the field's annotation (``int``, ``float``,
+as argparse reports a bad value), ``group`` (the title of the argument group the
+option goes in) and, for a number, its bounds: ``min`` (inclusive; default 0, so
+counts, seeds and durations are never negative; ``None``: unbounded),
+``positive`` (``True``: strictly above 0, for durations, rates and factors) and
+``max`` (inclusive). Every ``float`` option must be finite (:func:`number`).
+The type comes from the field's annotation (``int``, ``float``,
 ``str``, or one of them in a union: ``int | None``, ``str | Sequence[str]``); a
 ``bool`` field is a switch (``store_true``, or ``store_false`` for a ``--no-...``
 flag). A field without a default is a required option.
@@ -31,6 +35,7 @@ import argparse
 import dataclasses as dc
 import importlib
 import inspect
+import math
 import types
 import typing
 from collections.abc import Callable, Iterable
@@ -44,6 +49,7 @@ __all__ = [
     "add_options",
     "command",
     "from_args",
+    "number",
     "option_names",
     "run_handler",
 ]
@@ -86,6 +92,54 @@ def _parse_type(parse: Callable[[str], Any]) -> Callable[[str], Any]:
     return convert
 
 
+def number(
+    kind: type = int,
+    *,
+    min: float | None = 0,  # noqa: A002 - the metadata's key
+    positive: bool = False,
+    max: float | None = None,  # noqa: A002
+) -> Callable[[str], Any]:
+    """An argparse type for a number option: ``kind`` (``int`` or ``float``) of
+    the text, finite, ``>= min`` (``None``: no lower bound), ``> 0`` with
+    ``positive`` and ``<= max``; otherwise an argparse error saying which."""
+
+    def convert(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"expects {what}, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        if positive and value <= 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        if min is not None and value < min:
+            raise argparse.ArgumentTypeError(f"must be >= {min}, got {text}")
+        if max is not None and value > max:
+            raise argparse.ArgumentTypeError(f"must be <= {max}, got {text}")
+        return value
+
+    convert.__name__ = kind.__name__
+    return convert
+
+
+def _field_type(field: dc.Field, annotation: Any) -> Callable[[str], Any]:
+    """The argparse type of a (non-switch) field's option: its ``parse``, or its
+    base type, a number with the metadata's bounds (:func:`number`)."""
+    md = field.metadata
+    if md.get("parse") is not None:
+        return _parse_type(md["parse"])
+    base = _base_type(annotation)
+    if base in (int, float):
+        return number(
+            base,
+            min=md.get("min", 0),
+            positive=md.get("positive", False),
+            max=md.get("max"),
+        )
+    return base
+
+
 def option_names(cls: type) -> list[str]:
     """The names of ``cls``'s fields that are command-line options."""
     return [f.name for f in dc.fields(cls) if "help" in f.metadata]
@@ -123,8 +177,7 @@ def add_options(
             kw["action"] = "store_false" if off else "store_true"
             kw["help"] = md["help"]
         else:
-            parse = md.get("parse")
-            kw["type"] = _parse_type(parse) if parse else _base_type(hints[f.name])
+            kw["type"] = _field_type(f, hints[f.name])
             if "choices" in md:
                 kw["choices"] = md["choices"]
             else:

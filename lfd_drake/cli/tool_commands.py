@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import json
 import time
+from pathlib import Path
 
 from pydrake.geometry import StartMeshcat
 
@@ -38,6 +39,9 @@ def replay_main(args: argparse.Namespace) -> int:
     """``lfd-drake replay FILE [--html OUT]`` or ``replay --list DIR``: list,
     replay live, or export HTML."""
     if args.list:
+        if not Path(args.list).is_dir():
+            why = "not a directory" if Path(args.list).exists() else "no such directory"
+            raise FileNotFoundError(f"--list {args.list}: {why}")
         lines = ListTrajectories(args.list)
         for line in lines:
             print(line)
@@ -47,6 +51,8 @@ def replay_main(args: argparse.Namespace) -> int:
     if not args.file:
         raise ValueError("replay: give a trajectory FILE or --list DIR")
     log = TrajectoryLog.load(args.file)
+    if args.html and Path(args.html).exists() and not args.overwrite:
+        raise FileExistsError(f"{args.html}: exists; pass --overwrite to replace it")
     meshcat = StartMeshcat()
     out = ReplayInMeshcat(log, meshcat, html_out=args.html, overwrite=args.overwrite)
     if out is not None:

@@ -5,6 +5,7 @@
 - :mod:`~lfd_drake.data.store`: one set file (:class:`DemoSet`, atomic writes);
 - :mod:`~lfd_drake.data.load`: a dataset directory (``load_dataset``,
   ``load_arrays``);
+- :mod:`~lfd_drake.data.verify`: reading everything for damage (``dataset verify``);
 - :mod:`~lfd_drake.data.summary`, :mod:`~lfd_drake.data.plots`: the Table 5.1
   summary and the ground-truth lid-angle plot;
 - :mod:`~lfd_drake.data.spec`: dataset definitions (``datasets/*.yaml``);

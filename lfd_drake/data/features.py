@@ -152,7 +152,8 @@ def write_sidecar(
                 if name in ("n_frames", "source_crc"):
                     continue
                 opts = packed if name.startswith("features_") else {}
-                g.create_dataset(name, data=arr, **opts)
+                # Per-chunk checksums (``lfd-drake dataset verify`` reads them).
+                g.create_dataset(name, data=arr, chunks=True, fletcher32=True, **opts)
 
 
 # --------------------------------------------------------------------------- loading

@@ -28,7 +28,8 @@ File layout (``schema = "lfd_drake.demos"``, ``schema_version = 1``)
     /demo_00012/           one group per demo, named by demo_index (5 digits)
         attrs:   demo_index, label, near_miss_kind, teacher, teacher_seed,
                  final_opening, max_opening, object_displacement, success,
-                 label_agrees, params_json (the ``params`` dict as JSON text)
+                 label_agrees, params_json (the ``params`` dict as JSON text),
+                 scenario_crc32 (CRC-32 of the utf-8 scenario_yaml)
         time            (T,)      float64  s
         q               (T, 9)    float64  joint positions (7 arm + 2 fingers)
         X_WE            (T, 4, 4) float64  end-effector pose in world
@@ -41,6 +42,12 @@ File layout (``schema = "lfd_drake.demos"``, ``schema_version = 1``)
         scenario_yaml   ()        utf-8 string (a dataset: attributes are limited
                                   to 64 KiB, a scenario can be longer)
 
+String attributes are fixed-length utf-8 (h5py reads them as ``bytes``; files
+written before the checksums hold variable-length strings, read as ``str``). Every
+array is chunked with a Fletcher-32 checksum per chunk, ``scenario_yaml`` has its
+CRC-32 in the group attribute ``scenario_crc32`` (see :mod:`lfd_drake.data.store`,
+"Checksums"); files without them still load.
+
 The root attributes, not the file name, say which set a file holds. Every file in
 ``DIR`` matching ``*.h5`` (not starting with ``.``) is part of the dataset; the
 directory is not searched recursively.
@@ -50,8 +57,9 @@ reading a directory is :mod:`lfd_drake.data.load`.
 
 Errors
 ------
-A file that cannot be read (random bytes, truncated, an HDF5 file without the schema
-attribute, a newer ``schema_version``, a broken demo group) is a
+A file that cannot be read (random bytes, truncated, damaged metadata, an HDF5 file
+without the schema attribute, a newer ``schema_version``, a broken demo group, a
+dataset that fails its checksum) is a
 :class:`DatasetFileError` naming the file (and the demo group). The directory
 loaders skip it and go on: each error is appended to the ``errors`` list when the
 caller passes one, otherwise it is issued as a :class:`DatasetWarning` via

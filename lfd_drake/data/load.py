@@ -4,7 +4,8 @@ Every file in ``DIR`` matching ``*.h5`` (not starting with ``.``) is part of the
 dataset; the directory is not searched recursively. The root attributes, not the file
 name, say which set a file holds (:mod:`lfd_drake.data.format`).
 
-A file or demo that cannot be read is skipped and reported: each
+A file or demo that cannot be read (also one whose checksums show damage, see
+:mod:`lfd_drake.data.store`) is skipped and reported: each
 :class:`~lfd_drake.data.format.DatasetFileError` is appended to the ``errors`` list
 when the caller passes one, otherwise it is issued as a
 :class:`~lfd_drake.data.format.DatasetWarning`; ``strict=True`` raises the first one
@@ -129,7 +130,12 @@ def _load(
             for want, have in zip(filters, key, strict=True)
         ):
             continue
-        for i, name in demo_groups(path, f).items():
+        try:
+            groups = demo_groups(path, f)
+        except DatasetFileError as e:
+            report_problem(e, strict=strict, errors=errors)
+            continue
+        for i, name in groups.items():
             try:
                 d = read_demo(path, f, key, i, name, clouds=clouds, label=label)
             except DatasetFileError as e:

@@ -11,9 +11,11 @@ import dataclasses as dc
 from collections.abc import Sequence
 from pathlib import Path
 
+import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from lfd_drake.data.format import MODES, SKILLS
+from lfd_drake.fileio import yaml_error_message
 from lfd_drake.resources import diagrams_dir
 
 __all__ = [
@@ -75,6 +77,8 @@ def LoadDatasetSpec(
         raise FileNotFoundError(f"{path}: dataset definition not found")
     try:
         spec = yaml_load_typed(schema=DatasetSpec, filename=str(path))
+    except yaml.YAMLError as e:
+        raise ValueError(yaml_error_message(str(path), e)) from None
     except (RuntimeError, ValueError, TypeError, AssertionError) as e:
         raise ValueError(f"{path}: {e}") from e
     if not spec.sets:

@@ -21,6 +21,19 @@ in place would also leak its space; a rebuild compacts. A per-file lock
 (``fcntl.flock`` on a hidden ``.{name}.lock`` next to it, left in place) serializes
 concurrent writers on one machine so neither loses the other's demos; readers need
 no lock.
+
+Checksums
+---------
+Every array is stored chunked with HDF5's per-chunk Fletcher-32 checksum
+(``fletcher32``; features and clouds gzip-compressed as before), the file's metadata
+(object headers, group indices) uses the HDF5 1.10 formats, which carry checksums,
+and the string attributes are fixed-length, so they live in those checksummed
+headers. The one value outside them, the scalar ``scenario_yaml`` string, has its
+CRC-32 in the group attribute ``scenario_crc32``. Reading a damaged chunk, header or
+string then fails instead of returning other numbers: :func:`read_demo` and
+:func:`check_demo` report it as a :class:`~lfd_drake.data.format.DatasetFileError`
+naming the file, the demo group and the dataset. Files written before (no
+checksums) still load; their damage may go unnoticed.
 """
 
 from __future__ import annotations
@@ -32,6 +45,7 @@ import operator
 import os
 import re
 import uuid
+import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -55,7 +69,10 @@ from lfd_drake.data.format import (
 )
 
 __all__ = [
+    "CHECKSUMS",
+    "SCENARIO_CRC",
     "DemoSet",
+    "check_demo",
     "demo_groups",
     "group_name",
     "open_set_file",
@@ -63,6 +80,13 @@ __all__ = [
     "read_demo_meta",
     "write_demo",
 ]
+
+#: HDF5 format versions of the files written (1.10: checksummed metadata).
+LIBVER = ("v110", "latest")
+#: Write checksums (tests turn this off to make files like the older ones).
+CHECKSUMS = True
+#: Group attribute holding the CRC-32 of the utf-8 ``scenario_yaml`` text.
+SCENARIO_CRC = "scenario_crc32"
 
 _GROUP_PREFIX = "demo_"
 _GROUP_RE = re.compile(r"^demo_(\d+)$")
@@ -73,6 +97,25 @@ _GROUP_RE = re.compile(r"^demo_(\d+)$")
 
 def _check_root(path: Path, f: h5py.File) -> tuple[str, str, str]:
     """Checks the schema attributes of an open file; returns its set key."""
+    try:
+        return _root_key(path, f)
+    except DatasetFileError:
+        raise
+    except Exception as e:  # h5py: OSError / KeyError from damaged metadata
+        raise DatasetFileError(
+            path, f"damaged: cannot read the root attributes ({_why(e)})"
+        ) from None
+
+
+def _why(e: BaseException) -> str:
+    """An error as text; h5py's OSError / KeyError (what HDF5 errors become,
+    damage included) without the type."""
+    if isinstance(e, OSError | KeyError) and len(e.args) == 1:
+        return str(e.args[0])
+    return f"{type(e).__name__}: {e}"
+
+
+def _root_key(path: Path, f: h5py.File) -> tuple[str, str, str]:
     schema = f.attrs.get("schema")
     if isinstance(schema, bytes):
         schema = schema.decode("utf-8", "replace")
@@ -117,12 +160,21 @@ def open_set_file(path: Path) -> Iterator[tuple[h5py.File, tuple[str, str, str]]
 
 
 def demo_groups(path: Path, f: h5py.File) -> dict[int, str]:
-    """``{demo_index: group name}`` of a file (other names are ignored)."""
+    """``{demo_index: group name}`` of a file (other names are ignored).
+
+    Raises:
+        DatasetFileError: the file's group index is damaged.
+    """
     out: dict[int, str] = {}
-    for name in f:
-        m = _GROUP_RE.match(name)
-        if m:
-            out[int(m.group(1))] = name
+    try:
+        for name in f:
+            m = _GROUP_RE.match(name)
+            if m:
+                out[int(m.group(1))] = name
+    except Exception as e:
+        raise DatasetFileError(
+            path, f"damaged: cannot list the demo groups ({_why(e)})"
+        ) from None
     return dict(sorted(out.items()))
 
 
@@ -154,6 +206,38 @@ def read_demo_meta(g: h5py.Group) -> dict[str, Any]:
     }
 
 
+def _read_array(g: h5py.Group, name: str) -> Any:
+    """All of dataset ``name`` (which verifies its chunks' checksums)."""
+    try:
+        return g[name][()]
+    except Exception as e:
+        raise _DatasetError(name, e) from None
+
+
+class _DatasetError(Exception):
+    """A dataset of a group could not be read (becomes a DatasetFileError)."""
+
+    def __init__(self, dataset: str, error: BaseException) -> None:
+        why = _why(error)
+        if "filter returned failure" in why:  # Fletcher-32 (or gzip) failed
+            why = f"fails its checksum or does not decompress ({why})"
+        super().__init__(f"dataset {dataset!r}: {why}")
+
+
+def _read_scenario(g: h5py.Group) -> str:
+    """The group's ``scenario_yaml`` text, checked against its CRC if stored."""
+    if "scenario_yaml" not in g:
+        return ""
+    try:
+        text = g["scenario_yaml"].asstr()[()]
+    except Exception as e:
+        raise _DatasetError("scenario_yaml", e) from None
+    crc = g.attrs.get(SCENARIO_CRC)
+    if crc is not None and zlib.crc32(text.encode("utf-8")) != int(crc):
+        raise ValueError(f"dataset 'scenario_yaml': does not match its {SCENARIO_CRC}")
+    return text
+
+
 def read_demo(
     path: Path,
     f: h5py.File,
@@ -166,7 +250,8 @@ def read_demo(
 ) -> Demonstration | None:
     """Reads one demo group; None when it does not have ``label``.
 
-    Raises DatasetFileError naming the file and group on any problem.
+    Raises DatasetFileError naming the file and group (and the dataset, for a
+    damaged one) on any problem.
     """
     try:
         g = f[name]
@@ -180,12 +265,12 @@ def read_demo(
         missing = [d for d in REQUIRED_ARRAY_FIELDS if d not in g]
         if missing:
             raise ValueError(f"missing datasets {missing}")
-        arrays = {d: g[d][()] for d in REQUIRED_ARRAY_FIELDS}
-        arrays["cloud"] = g["cloud"][()] if clouds and "cloud" in g else None
+        arrays = {d: _read_array(g, d) for d in REQUIRED_ARRAY_FIELDS}
+        arrays["cloud"] = _read_array(g, "cloud") if clouds and "cloud" in g else None
         arrays["lid_angle_true"] = (
-            g["lid_angle_true"][()] if "lid_angle_true" in g else None
+            _read_array(g, "lid_angle_true") if "lid_angle_true" in g else None
         )
-        scenario = g["scenario_yaml"].asstr()[()] if "scenario_yaml" in g else ""
+        scenario = _read_scenario(g)
         return Demonstration(
             object=key[0],
             skill=key[1],
@@ -196,35 +281,82 @@ def read_demo(
         )
     except DatasetFileError:
         raise
+    except _DatasetError as e:
+        raise DatasetFileError(path, f"damaged: {e}", group=name) from None
     except Exception as e:
-        raise DatasetFileError(path, f"{type(e).__name__}: {e}", group=name) from None
+        raise DatasetFileError(path, _why(e), group=name) from None
+
+
+def check_demo(path: Path, f: h5py.File, name: str) -> None:
+    """Reads every attribute and all of every dataset of group ``name`` (which
+    verifies their checksums); cheaper than :func:`read_demo` (no validation).
+
+    Raises DatasetFileError naming the file, the group and the attribute or
+    dataset.
+    """
+    what = "the group"
+    try:
+        g = f[name]
+        what = "its attribute list"
+        for attr in list(g.attrs):
+            what = f"attribute {attr!r}"
+            g.attrs[attr]
+        what = "its attributes"
+        read_demo_meta(g)
+        what = "its dataset list"
+        datasets = list(g)
+        for d in datasets:
+            if d != "scenario_yaml":
+                _read_array(g, d)
+        _read_scenario(g)
+    except _DatasetError as e:
+        raise DatasetFileError(path, f"damaged: {e}", group=name) from None
+    except Exception as e:
+        raise DatasetFileError(path, f"{what}: {_why(e)}", group=name) from None
+
+
+def _text(value: str) -> np.bytes_:
+    """A string attribute, fixed-length utf-8 (kept in the checksummed header)."""
+    return np.bytes_(value.encode("utf-8"))
+
+
+def _array_options(packed: bool) -> dict[str, Any]:
+    opts: dict[str, Any] = {}
+    if CHECKSUMS:
+        opts = {"chunks": True, "fletcher32": True}
+    if packed:
+        opts |= {"compression": "gzip", "compression_opts": GZIP_LEVEL, "shuffle": True}
+    return opts
 
 
 def write_demo(f: h5py.File, demo: Demonstration) -> None:
     """Writes one demo group into an open (temporary) file."""
     g = f.create_group(group_name(demo.demo_index))
+    text = _text if CHECKSUMS else str
     g.attrs["demo_index"] = np.int64(demo.demo_index)
-    g.attrs["label"] = demo.label
-    g.attrs["near_miss_kind"] = demo.near_miss_kind
-    g.attrs["teacher"] = demo.teacher
+    g.attrs["label"] = text(demo.label)
+    g.attrs["near_miss_kind"] = text(demo.near_miss_kind)
+    g.attrs["teacher"] = text(demo.teacher)
     g.attrs["teacher_seed"] = np.int64(demo.teacher_seed)
     g.attrs["final_opening"] = np.float64(demo.final_opening)
     g.attrs["max_opening"] = np.float64(demo.max_opening)
     g.attrs["object_displacement"] = np.float64(demo.object_displacement)
     g.attrs["success"] = np.bool_(demo.success)
     g.attrs["label_agrees"] = np.bool_(demo.label_agrees)
-    g.attrs["params_json"] = json.dumps(demo.params)
+    g.attrs["params_json"] = text(json.dumps(demo.params))
+    plain, packed = _array_options(False), _array_options(True)
     for name in ("time", "q", "X_WE", "X_WO", "action", "no_observation"):
-        g.create_dataset(name, data=getattr(demo, name))
-    packed = {"compression": "gzip", "compression_opts": GZIP_LEVEL, "shuffle": True}
+        g.create_dataset(name, data=getattr(demo, name), **plain)
     g.create_dataset("features", data=demo.features, **packed)
     if demo.cloud is not None:
         g.create_dataset("cloud", data=demo.cloud, **packed)
     if demo.lid_angle_true is not None:
-        g.create_dataset("lid_angle_true", data=demo.lid_angle_true)
+        g.create_dataset("lid_angle_true", data=demo.lid_angle_true, **plain)
     g.create_dataset(
         "scenario_yaml", data=demo.scenario_yaml, dtype=h5py.string_dtype()
     )
+    if CHECKSUMS:
+        g.attrs[SCENARIO_CRC] = np.int64(zlib.crc32(demo.scenario_yaml.encode()))
 
 
 def _fsync_path(path: Path, *, directory: bool = False) -> None:
@@ -247,6 +379,17 @@ def _write_lock(path: Path) -> Iterator[None]:
         yield
     finally:
         os.close(fd)  # releases the lock
+
+
+def _feature_dim(f: h5py.File, names: list[str]) -> int | None:
+    """The feature columns of the first of the groups ``names`` whose header
+    reads (None: none does)."""
+    for name in names:
+        try:
+            return int(f[name]["features"].shape[1])
+        except Exception:  # a damaged group: copied as it is, reported on reading
+            continue
+    return None
 
 
 # -------------------------------------------------------------------------- DemoSet
@@ -331,6 +474,29 @@ class DemoSet:
         with open_set_file(self.path) as (f, _):
             return list(demo_groups(self.path, f))
 
+    def check(self) -> tuple[list[int], dict[int, DatasetFileError]]:
+        """Reads every demo whole (:func:`check_demo`, which verifies the
+        checksums): the sorted indices of the sound demos, and
+        ``{demo_index: error}`` of the damaged ones (``([], {})`` if the file does
+        not exist yet).
+
+        Raises:
+            DatasetFileError: the file as a whole is unreadable.
+        """
+        if not self.path.exists():
+            return [], {}
+        good: list[int] = []
+        damaged: dict[int, DatasetFileError] = {}
+        with open_set_file(self.path) as (f, _):
+            for i, name in demo_groups(self.path, f).items():
+                try:
+                    check_demo(self.path, f, name)
+                except DatasetFileError as e:
+                    damaged[i] = e
+                else:
+                    good.append(i)
+        return good, damaged
+
     def __len__(self) -> int:
         return len(self.existing_indices())
 
@@ -345,7 +511,11 @@ class DemoSet:
         self.extend([demo], overwrite=overwrite)
 
     def extend(
-        self, demos: Iterable[Demonstration], *, overwrite: bool = False
+        self,
+        demos: Iterable[Demonstration],
+        *,
+        overwrite: bool = False,
+        replace: Iterable[int] = (),
     ) -> None:
         """Adds demos in one atomic rewrite of the file.
 
@@ -357,6 +527,8 @@ class DemoSet:
             demos: the demonstrations to add.
             overwrite: replace demos whose ``demo_index`` is already in the file
                 (otherwise that raises FileExistsError and nothing changes).
+            replace: indices that may be replaced without ``overwrite`` (the
+                damaged demos :meth:`check` found, when they are re-recorded).
 
         Raises:
             ValueError: an invalid demo or one of another set.
@@ -383,7 +555,9 @@ class DemoSet:
             raise ValueError(f"demos with different feature dimensions {sorted(dims)}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with _write_lock(self.path):
-            self._rewrite(demos, key, dims.pop(), overwrite=overwrite)
+            self._rewrite(
+                demos, key, dims.pop(), overwrite=overwrite, replace=set(replace)
+            )
 
     def _rewrite(
         self,
@@ -392,6 +566,7 @@ class DemoSet:
         feature_dim: int,
         *,
         overwrite: bool,
+        replace: set[int],
     ) -> None:
         path = self.path
         if self._key is not None and key != self._key:
@@ -406,30 +581,39 @@ class DemoSet:
                 if found != key:
                     raise ValueError(f"{path}: holds set {found}, not {key}")
                 old = demo_groups(path, src)
-                clash = sorted(new & set(old))
+                clash = sorted((new & set(old)) - replace)
                 if clash and not overwrite:
                     raise FileExistsError(
                         f"{path}: demo_index {clash} already stored; "
                         "pass overwrite=True to replace"
                     )
                 keep = [name for i, name in old.items() if i not in new]
-                if keep:
-                    old_dim = src[keep[0]]["features"].shape[1]
-                    if old_dim != feature_dim:
-                        raise ValueError(
-                            f"{path}: features have {feature_dim} columns, "
-                            f"the file's have {old_dim}"
-                        )
+                old_dim = _feature_dim(src, keep)
+                if old_dim is not None and old_dim != feature_dim:
+                    raise ValueError(
+                        f"{path}: features have {feature_dim} columns, "
+                        f"the file's have {old_dim}"
+                    )
             tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
             try:
-                with h5py.File(tmp, "w-") as dst:
-                    dst.attrs["schema"] = SCHEMA
+                libver = LIBVER if CHECKSUMS else None
+                text = _text if CHECKSUMS else str
+                with h5py.File(tmp, "w-", libver=libver) as dst:
+                    dst.attrs["schema"] = text(SCHEMA)
                     dst.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
-                    dst.attrs["object"], dst.attrs["skill"], dst.attrs["mode"] = key
-                    dst.attrs["lfd_drake_version"] = __version__
+                    for attr, value in zip(
+                        ("object", "skill", "mode"), key, strict=True
+                    ):
+                        dst.attrs[attr] = text(value)
+                    dst.attrs["lfd_drake_version"] = text(__version__)
                     for name in keep:
                         assert src is not None
-                        src.copy(src[name], dst, name=name)
+                        try:
+                            src.copy(src[name], dst, name=name)
+                        except Exception as e:
+                            raise DatasetFileError(
+                                path, f"damaged: cannot copy it ({_why(e)})", name
+                            ) from None
                     for d in sorted(demos, key=lambda d: d.demo_index):
                         write_demo(dst, d)
                 _fsync_path(tmp)

@@ -1,6 +1,7 @@
 """The dataset table (like the thesis's Table 5.1): one row per set file.
 
-:func:`summarize` reads only attributes, frame counts and the no-observation flags;
+:func:`summarize` reads every demo whole (which verifies the stored checksums, so a
+damaged demo is reported) and counts attributes, frames and no-observation flags;
 :func:`format_summary_table` prints the rows (``lfd-drake dataset summary DIR``).
 """
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from lfd_drake.data.format import LABELS, DatasetFileError, report_problem
 from lfd_drake.data.load import iter_set_files
-from lfd_drake.data.store import demo_groups, read_demo_meta
+from lfd_drake.data.store import check_demo, demo_groups, read_demo_meta
 
 __all__ = ["SetSummary", "format_summary_table", "summarize"]
 
@@ -81,8 +82,9 @@ def summarize(
 ) -> list[SetSummary]:
     """One :class:`SetSummary` per set file under ``directory`` (Table 5.1 order).
 
-    Reads only attributes, frame counts and the no-observation flags. Problems are
-    reported as in :func:`load_dataset`.
+    Reads every demo whole (:func:`~lfd_drake.data.store.check_demo`: a damaged one
+    is reported, not counted); the rows count attributes, frames and no-observation
+    flags. Problems are reported as in :func:`load_dataset`.
     """
     rows = []
     for path, f, key in iter_set_files(Path(directory), strict=strict, errors=errors):
@@ -93,8 +95,15 @@ def summarize(
         agree: list[bool] = []
         n_nobs = 0
         n_err = 0
-        for i, name in demo_groups(path, f).items():
+        try:
+            groups = demo_groups(path, f)
+        except DatasetFileError as e:
+            report_problem(e, strict=strict, errors=errors)
+            groups = {}
+            n_err += 1
+        for i, name in groups.items():
             try:
+                check_demo(path, f, name)
                 g = f[name]
                 meta = read_demo_meta(g)
                 if meta["demo_index"] != i:
@@ -103,6 +112,10 @@ def summarize(
                     raise ValueError(f"bad label {meta['label']!r}")
                 T = int(g["time"].shape[0])
                 nobs = int(np.count_nonzero(g["no_observation"][()]))
+            except DatasetFileError as e:
+                n_err += 1
+                report_problem(e, strict=strict, errors=errors)
+                continue
             except Exception as e:
                 n_err += 1
                 report_problem(

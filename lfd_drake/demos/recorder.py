@@ -9,21 +9,24 @@ a fixed rate (continuous mode, default 10 Hz), labels each recording by physics 
 appends it to ``DIR/{object}_{skill}_{mode}.h5`` (:mod:`lfd_drake.data.store`).
 
 Re-running resumes: demonstrations already in the file are skipped (never
-overwritten unless ``--overwrite``). Demo indices are ``2 i`` for the i-th
-positive and ``2 i + 1`` for the i-th near-miss, so asking for more of either
-later extends the set without renumbering.
+overwritten unless ``--overwrite``); a stored demo that fails its checksums
+(:meth:`~lfd_drake.data.store.DemoSet.check`) is not done and is recorded again.
+Demo indices are ``2 i`` for the i-th positive and ``2 i + 1`` for the i-th
+near-miss, so asking for more of either later extends the set without
+renumbering.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
 import json
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from lfd_drake.data.format import RECORDING_LOCK, Demonstration
+from lfd_drake.data.format import RECORDING_LOCK, DatasetFileError, Demonstration
 from lfd_drake.data.store import DemoSet
 from lfd_drake.demos.episode import EpisodeRunner
 from lfd_drake.demos.near_misses import NearMissKinds
@@ -31,7 +34,7 @@ from lfd_drake.demos.styles import TEACHER_STYLES
 from lfd_drake.demos.teachers import RecordDemonstration, Teacher
 from lfd_drake.execution import Job, choose_backend, iter_jobs, worker_cache
 from lfd_drake.fileio import exclusive_lock
-from lfd_drake.perception.systems import LoadPcae
+from lfd_drake.perception.systems import PCAE_ENV, LoadPcae
 from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
@@ -80,7 +83,11 @@ def MakeJobs(
     pcae_path: str | None = None,
 ) -> list[RecordJob]:
     """The jobs of one set: teacher ``i % teachers`` gives demo ``i``; near-miss
-    kinds cycle through the skill's kinds."""
+    kinds cycle through the skill's kinds. Without ``pcae_path``, the weights
+    ``LFD_DRAKE_PCAE`` names (if set) go into the jobs, so that workers on other
+    machines use them too."""
+    if pcae_path is None:
+        pcae_path = os.environ.get(PCAE_ENV) or None
     styles = sorted(TEACHER_STYLES)
     if not 1 <= teachers <= len(styles):
         raise ValueError(f"--teachers must be in 1..{len(styles)}, got {teachers}")
@@ -220,12 +227,21 @@ def RecordSet(
     stored survives an interruption).
 
     Returns counts: ``recorded``, ``skipped`` (already there), ``failed`` (with
-    the reasons: demo, seed and error; a crashed worker fails only its demo).
+    the reasons: demo, seed and error; a crashed worker fails only its demo; a set
+    file that cannot be read at all fails its demos and is left alone) and
+    ``damaged`` (demos whose stored data failed its checksums: they are recorded
+    again, the rest of their file is kept).
+
+    The PCAE weights of the jobs are loaded (validated) once before anything
+    else: bad weights raise here (:class:`~lfd_drake.learning.pcae.WeightsError`,
+    FileNotFoundError), not in every demo.
 
     One recording per directory: it holds ``out_dir/.recording.lock`` while it
     runs (a second one raises :class:`~lfd_drake.fileio.LockedError`; readers of
     the directory warn).
     """
+    for pcae_path in dict.fromkeys(j.pcae_path for j in jobs):
+        LoadPcae(pcae_path)  # bad weights fail here, once, before any demo starts
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     busy = f"{out_dir}: another recording is writing it"
@@ -249,13 +265,29 @@ def _record_set(
     by_set: dict = {}
     for job in jobs:
         by_set.setdefault((job.object_name, job.skill, job.mode), []).append(job)
-    summary = {"recorded": 0, "skipped": 0, "failed": []}
+    summary: dict = {"recorded": 0, "skipped": 0, "failed": [], "damaged": []}
     demo_sets: dict = {}
+    damaged: dict = {}
     work: list = []
     set_of: dict[str, tuple] = {}
-    for set_key, set_jobs in by_set.items():
-        demo_sets[set_key] = demo_set = DemoSet.in_dir(out_dir, *set_key)
-        have = set(demo_set.existing_indices())
+    for set_key, set_jobs in list(by_set.items()):
+        try:
+            demo_sets[set_key] = demo_set = DemoSet.in_dir(out_dir, *set_key)
+            have, damaged[set_key] = demo_set.check()
+        except DatasetFileError as e:
+            # An unreadable set file is never replaced: its demos may be rescued.
+            summary["failed"].append(
+                f"{e}; its {len(set_jobs)} demos not recorded (move the file "
+                "aside to record the set anew)"
+            )
+            del by_set[set_key]
+            continue
+        # A damaged demo is not done: it is recorded again (the rest is kept).
+        wanted = {j.demo_index for j in set_jobs}
+        summary["damaged"] += [
+            f"{e} ({'recorded again' if i in wanted else 'not asked for: kept'})"
+            for i, e in damaged[set_key].items()
+        ]
         todo = [j for j in set_jobs if overwrite or j.demo_index not in have]
         summary["skipped"] += len(set_jobs) - len(todo)
         for j in todo:
@@ -267,7 +299,9 @@ def _record_set(
     def store(set_key) -> None:
         good = waiting[set_key]
         if good:
-            demo_sets[set_key].extend(good, overwrite=overwrite)
+            demo_sets[set_key].extend(
+                good, overwrite=overwrite, replace=damaged[set_key]
+            )
             summary["recorded"] += len(good)
             waiting[set_key] = []
 

@@ -133,7 +133,9 @@ class TransferSettings(MonitoringSettings):
 
     #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2,
     #: ``lfd_drake.learning.transfer.FINE_TUNE_LR_SCALE``).
-    lr_scale: float = _opt(0.2, "fine-tuning learning rate factor of skill transfer")
+    lr_scale: float = _opt(
+        0.2, "fine-tuning learning rate factor of skill transfer", positive=True
+    )
     #: Goal HMM of the domain arm (one of :data:`DOMAIN_HMMS`). Not in
     #: :meth:`to_dict` (so the other arms' records stay valid); stored in the
     #: domain records' ``domain_settings`` instead.
@@ -226,7 +228,7 @@ class RlSettings:
         "", "scenario file (default: object's)", flag="--scenario"
     )
     #: Positives recorded when no dataset is given (teacher i % teachers).
-    positives: int = _opt(8, "positives to record")
+    positives: int = _opt(8, "positives to record", min=1)
     teachers: int = 3
     record_seed: int = 0
     #: Demonstrations of the imperfect teacher (the action model's data).
@@ -236,7 +238,7 @@ class RlSettings:
     #: rollouts are cheap and whose reward needs more than quick's 4 keyframes).
     imperfect_base: str = ""
     #: Representation / goal model (monitoring experiment's settings).
-    epochs: int = _opt(400, "epochs of ours")
+    epochs: int = _opt(400, "epochs of ours", min=1)
     eval_every: int = 50
     latent_dim: int = 8
     hmm_restarts: int = 3
@@ -251,13 +253,15 @@ class RlSettings:
     #: Action model: DMP bases (None: 20 open / 10 close).
     n_bases: int | None = None
     #: Policy search (lfd_drake.rl.search.RlConfig).
-    n_episodes: int = _opt(5, "policy search episodes", flag="--episodes")
-    n_rollouts: int = _opt(6, "rollouts per episode", flag="--rollouts")
+    n_episodes: int = _opt(5, "policy search episodes", flag="--episodes", min=1)
+    n_rollouts: int = _opt(6, "rollouts per episode", flag="--rollouts", min=1)
     n_elites: int = 5
     n_greedy: int = _opt(1, "greedy executions per checkpoint", flag="--greedy")
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
     #: x 1.41) because a handful of demos of one teacher vary little.
-    exploration_scale: float = _opt(2.0, "factor of the initial exploration")
+    exploration_scale: float = _opt(
+        2.0, "factor of the initial exploration", positive=True
+    )
     #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
     #: of the keyframes' POMRP rewards (the thesis), their mean, or the last one.
     keyframe_return: str = _opt(
@@ -323,7 +327,11 @@ class Execution:
     depend on it."""
 
     workers: int = _opt(
-        1, "parallel worker processes", flag=("--workers", "--jobs"), metavar="N"
+        1,
+        "parallel worker processes",
+        flag=("--workers", "--jobs"),
+        metavar="N",
+        min=1,
     )
     backend: str | None = _opt(
         None,
@@ -354,7 +362,7 @@ class MonitoringRun(Execution):
         ",".join(DEFAULT_METHODS),
         "comma-separated: ours, pca, umap, ours:<ablation>",
     )
-    seeds: int | Sequence[int] = _opt(20, "number of seeds")
+    seeds: int | Sequence[int] = _opt(20, "number of seeds", min=1)
     first_seed: int = _opt(0, "first seed")
     sets: str | Sequence[str] | None = _opt(
         None, "comma-separated task names (default: all)"
@@ -383,7 +391,7 @@ class TransferRun(Execution):
     limits: str | Sequence[int | str | None] = _opt(
         "all,10,5,2", "target training positives: 'all' or counts"
     )
-    seeds: int | Sequence[int] = _opt(20, "number of seeds")
+    seeds: int | Sequence[int] = _opt(20, "number of seeds", min=1)
     first_seed: int = _opt(0, "first seed")
     sets: str | Sequence[str] | None = _opt(
         None, "comma-separated task names (default: all)"
@@ -396,7 +404,7 @@ class TransferRun(Execution):
         "target domain of --setting domain: a kind of `lfd-drake dataset features`",
     )
     test: str = _opt("welch", "significance test over seeds", choices=TESTS)
-    alpha: float = _opt(0.05, "significance level")
+    alpha: float = _opt(0.05, "significance level", positive=True, max=1)
     force: bool = _opt(False, "recompute finished records")
     summary_only: bool = _opt(
         False, "run nothing: summarise the records in OUT so far (also during a run)"
@@ -410,13 +418,14 @@ class RlRun(Execution):
 
     out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
     methods: str | Sequence[str] = _opt("ours,pca,umap", "comma-separated methods")
-    runs: int = _opt(3, "runs per method (seeds)")
+    runs: int = _opt(3, "runs per method (seeds)", min=1)
     first_seed: int = _opt(0, "first seed")
     data: str | None = _opt(None, "dataset with positives", metavar="DIR")
     rollout_workers: int = _opt(
         1,
         "each episode's rollouts in N local processes (the same results)",
         metavar="N",
+        min=1,
     )
     plots: bool = _opt(True, "write no figures", flag="--no-plots")
 
@@ -441,4 +450,5 @@ class ScenarioRun:
         1,
         "each episode's rollouts in N local processes (the same results)",
         metavar="N",
+        min=1,
     )

@@ -25,12 +25,21 @@ Weight files are ``.npz`` archives (no pickle): a JSON header (``header`` entry)
 with the architecture and format version, plus one array per tensor. A *full*
 file holds encoder and decoder (to resume training); an *encoder* file only the
 encoder, which is all that feature extraction needs (what ships).
+
+Loading validates the whole file before any weight is used (:func:`read_weights`):
+it is a zip archive, every member passes its CRC-32, the header names this format
+and an architecture, the arrays have the shapes that architecture needs (the
+``load_state_dict`` check) and finite values (batch-norm variances non-negative),
+and the loaded encoder gives finite features for a fixed test cloud. Any failure is
+a :class:`WeightsError` (a ``ValueError``) whose message starts with the file's path.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -48,8 +57,10 @@ __all__ = [
     "FORMAT_VERSION",
     "PcaeFeatures",
     "PointCloudAutoencoder",
+    "WeightsError",
     "chamfer_distance",
     "read_header",
+    "read_weights",
 ]
 
 #: Encoder filters before the last layer (whose width is ``code_dim``).
@@ -185,25 +196,110 @@ class PointCloudAutoencoder(nn.Module):
 
 
 # ---------------------------------------------------------------------- weight files
-def read_header(path: str | os.PathLike) -> dict:
-    """Reads a weight file's JSON header (raises ValueError naming the file)."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(str(z["header"]))
-    except (OSError, KeyError, ValueError) as e:
-        raise ValueError(f"{path}: not a PCAE weight file ({e})") from e
+class WeightsError(ValueError):
+    """A PCAE weight file that cannot be used; the message starts with its path.
+
+    Attributes:
+        path: the file.
+        reason: what is wrong, without the path.
+    """
+
+    def __init__(self, path: str | os.PathLike, reason: str) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")
+
+
+def _read_members(path: Path) -> dict[str, np.ndarray]:
+    """Every ``.npy`` member of the archive, each read whole (which checks its
+    CRC-32) before numpy parses it."""
+    if not zipfile.is_zipfile(path):
+        raise WeightsError(
+            path,
+            "not a PCAE weight file: not a .npz archive (no zip directory: "
+            "truncated, or another kind of file)",
+        )
+    arrays: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            data = z.read(info)  # raises BadZipFile on a CRC mismatch
+            name = info.filename.removesuffix(".npy")
+            arrays[name] = np.load(io.BytesIO(data), allow_pickle=False)
+    return arrays
+
+
+def _parse_header(path: Path, arrays: dict[str, np.ndarray]) -> dict:
+    if "header" not in arrays:
+        raise WeightsError(path, "not a PCAE weight file (no 'header' entry)")
+    header = json.loads(str(arrays["header"]))
+    if not isinstance(header, dict):
+        raise WeightsError(path, "not a PCAE weight file (header is not a mapping)")
     if header.get("format") != FORMAT_NAME:
-        raise ValueError(
-            f"{path}: format: file has {header.get('format')!r}, "
-            f"expected {FORMAT_NAME!r}"
+        raise WeightsError(
+            path,
+            f"format: file has {header.get('format')!r}, expected {FORMAT_NAME!r}",
         )
     if header.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
-            f"{path}: format_version: file has "
-            f"{header.get('format_version')}, expected {FORMAT_VERSION}"
+        raise WeightsError(
+            path,
+            f"format_version: file has {header.get('format_version')}, "
+            f"expected {FORMAT_VERSION}",
         )
     return header
+
+
+def read_weights(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
+    """A weight file's header and weights (``{"encoder.0.weight": array, ...}``),
+    all members CRC-checked, the weights checked finite.
+
+    Raises:
+        FileNotFoundError: no such file.
+        WeightsError: anything else wrong with the file (named in the message).
+    """
+    path = Path(path)
+    if not path.is_file():
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such PCAE weight file")
+        raise WeightsError(path, "not a file")
+    try:
+        arrays = _read_members(path)
+        header = _parse_header(path, arrays)
+    except WeightsError:
+        raise
+    except Exception as e:  # zipfile, zlib, numpy and json errors of a damaged file
+        raise WeightsError(
+            path, f"damaged or not a PCAE weight file ({type(e).__name__}: {e})"
+        ) from None
+    weights = {k[2:]: v for k, v in arrays.items() if k.startswith("w/")}
+    for name, w in weights.items():
+        if w.dtype.kind not in "fiu":
+            raise WeightsError(path, f"weights: {name} has dtype {w.dtype}")
+        if not np.isfinite(w).all():
+            raise WeightsError(path, f"weights: {name} has non-finite values")
+        if name.endswith("running_var") and (w < 0).any():
+            raise WeightsError(path, f"weights: {name} has negative variances")
+    return header, weights
+
+
+def read_header(path: str | os.PathLike) -> dict:
+    """Reads (and checks, as :func:`read_weights`) a weight file; its JSON header.
+
+    Raises:
+        FileNotFoundError: no such file.
+        WeightsError: naming the file.
+    """
+    return read_weights(path)[0]
+
+
+def _check_probe(path: Path, model: PointCloudAutoencoder) -> None:
+    """The encoder's features of a fixed cloud must be finite (catches weights that
+    overflow, which finite values alone do not exclude)."""
+    rng = np.random.default_rng(0)
+    cloud = (0.1 * rng.standard_normal((1, model.n_points, 3))).astype(np.float32)
+    with torch.no_grad():
+        code = model.encode(torch.from_numpy(cloud).to(next(model.parameters())))
+    if not torch.isfinite(code).all():
+        raise WeightsError(path, "weights give non-finite features for a test cloud")
 
 
 class PcaeFeatures:
@@ -432,33 +528,35 @@ class PcaeFeatures:
     def load(self, path: str | os.PathLike, encoder_only: bool = False) -> PcaeFeatures:
         """Loads weights, checking the file's architecture against this instance.
 
+        The whole file is validated first (:func:`read_weights`), and the loaded
+        encoder must give finite features for a fixed test cloud.
+
         Raises:
-            ValueError: naming the file and the first mismatched field, e.g.
+            FileNotFoundError: no such file.
+            WeightsError: naming the file and the first problem, e.g.
                 ``"pcae.npz: n_points: file has 1024, expected 2048"``; also when the
                 file is encoder-only and ``encoder_only`` is False.
         """
         path = Path(path)
-        header = read_header(path)
+        header, state_np = read_weights(path)
         expected = self._build(0).architecture()
         for field, want in expected.items():
             have = header.get(field)
             if have != want:
-                raise ValueError(f"{path}: {field}: file has {have}, expected {want}")
+                raise WeightsError(path, f"{field}: file has {have}, expected {want}")
         kind = header.get("kind")
         if kind not in ("full", "encoder"):
-            raise ValueError(
-                f"{path}: kind: file has {kind!r}, expected 'full' or 'encoder'"
+            raise WeightsError(
+                path, f"kind: file has {kind!r}, expected 'full' or 'encoder'"
             )
         if kind == "encoder" and not encoder_only:
-            raise ValueError(
-                f"{path}: kind: file has 'encoder', expected 'full' "
-                "(pass encoder_only=True to load an encoder-only file)"
+            raise WeightsError(
+                path,
+                "kind: file has 'encoder', expected 'full' "
+                "(pass encoder_only=True to load an encoder-only file)",
             )
         model = self._build(0)
-        with np.load(path, allow_pickle=False) as z:
-            state = {
-                k[2:]: torch.from_numpy(z[k]) for k in z.files if k.startswith("w/")
-            }
+        state = {k: torch.from_numpy(v) for k, v in state_np.items()}
         if encoder_only:
             enc = {
                 k[len("encoder.") :]: v
@@ -468,13 +566,14 @@ class PcaeFeatures:
             try:
                 model.encoder.load_state_dict(enc)
             except RuntimeError as e:
-                raise ValueError(f"{path}: weights: {e}") from e
+                raise WeightsError(path, f"weights: {e}") from None
         else:
             try:
                 model.load_state_dict(state)
             except RuntimeError as e:
-                raise ValueError(f"{path}: weights: {e}") from e
+                raise WeightsError(path, f"weights: {e}") from None
         model.eval()
+        _check_probe(path, model)
         self.model_ = model
         self.has_decoder_ = not encoder_only
         self.loss_history_, self.val_loss_history_ = [], []
@@ -490,15 +589,32 @@ class PcaeFeatures:
         """Builds an instance with the architecture recorded in the file and loads it.
 
         ``encoder_only=None`` loads whatever the file holds.
+
+        Raises:
+            FileNotFoundError: no such file.
+            WeightsError: anything wrong with the file (see :meth:`load`).
         """
         header = read_header(path)
-        code_dim = int(header["code_dim"])
-        n_points = int(header["n_points"])
-        enc = header["encoder_filters"]
-        dec = header["decoder_sizes"]
-        if not enc or enc[-1] != code_dim or not dec or dec[-1] != 3 * n_points:
-            raise ValueError(f"{path}: inconsistent architecture in header: {header}")
-        obj = cls(n_points, code_dim, enc[:-1], dec[:-1], header["input_scale"], device)
+        try:
+            code_dim = int(header["code_dim"])
+            n_points = int(header["n_points"])
+            enc = [int(f) for f in header["encoder_filters"]]
+            dec = [int(f) for f in header["decoder_sizes"]]
+            scale = float(header["input_scale"])
+            ok = (
+                enc
+                and enc[-1] == code_dim
+                and dec
+                and dec[-1] == 3 * n_points
+                and min(enc + dec + [n_points]) > 0
+                and np.isfinite(scale)
+                and scale > 0
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise WeightsError(path, f"architecture in header: {e!r}") from None
+        if not ok:
+            raise WeightsError(path, f"inconsistent architecture in header: {header}")
+        obj = cls(n_points, code_dim, enc[:-1], dec[:-1], scale, device)
         if encoder_only is None:
             encoder_only = header.get("kind") == "encoder"
         return obj.load(path, encoder_only=encoder_only)

@@ -25,6 +25,7 @@ only by tests and benchmarks, never here.
 from __future__ import annotations
 
 import dataclasses as dc
+import os
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +66,9 @@ PCAE_VARIANTS = {
     "task": DEFAULT_PCAE_WEIGHTS,
     "generic": weights_file("pcae_generic.npz"),
 }
+#: Environment variable naming the PCAE weights (a file or a variant name) that
+#: :func:`LoadPcae` uses when given no path: every command without ``--pcae``.
+PCAE_ENV = "LFD_DRAKE_PCAE"
 #: Sign reference for action quaternions: the hand pointing down in O.
 HAND_DOWN_Q = np.array([0.0, 1.0, 0.0, 0.0])
 
@@ -566,11 +570,20 @@ def LoadPcae(path: str | Path | None = None):
 
     ``path`` is a weights file or the name of a shipped variant
     (:data:`PCAE_VARIANTS`): ``"task"`` (the default; pretrained on the task objects'
-    clouds) or ``"generic"`` (pretrained on generic shapes only).
+    clouds) or ``"generic"`` (pretrained on generic shapes only). Without ``path``,
+    the environment variable ``LFD_DRAKE_PCAE`` (:data:`PCAE_ENV`), if set, names
+    one of those.
+
+    Raises:
+        FileNotFoundError: no such weights file.
+        lfd_drake.learning.pcae.WeightsError: a damaged or invalid file (a
+            ``ValueError`` naming it).
     """
     # Here, not at the top: it imports torch, which only the features need.
     from lfd_drake.learning.pcae import PcaeFeatures
 
+    if path is None:
+        path = os.environ.get(PCAE_ENV) or None
     if isinstance(path, str) and path in PCAE_VARIANTS:
         path = PCAE_VARIANTS[path]
     path = Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS

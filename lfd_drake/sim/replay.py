@@ -102,8 +102,13 @@ class TrajectoryLog:
     @staticmethod
     def load(path: str | Path) -> TrajectoryLog:
         """Reads a trajectory file; raises ValueError naming the file when it is not
-        one (truncated, foreign or of another format version)."""
+        one (not an npz archive, truncated, foreign or of another format version)
+        or its trajectory is not one (times not increasing, values not finite)."""
         path = Path(path)
+        if path.is_file() and not zipfile.is_zipfile(path):
+            raise ValueError(
+                f"{path}: not an npz archive (a trajectory file is NumPy's .npz)"
+            )
         try:
             with np.load(path, allow_pickle=False) as f:
                 fmt = int(f["format"])
@@ -130,6 +135,16 @@ class TrajectoryLog:
                 f"{path}: positions {log.positions.shape} do not match "
                 f"times {log.times.shape}"
             )
+        if log.times.ndim != 1 or np.any(np.diff(log.times) < 0):
+            raise ValueError(f"{path}: times must not decrease (they run backwards)")
+        for name in ("times", "positions"):
+            bad = ~np.isfinite(getattr(log, name))
+            if bad.any():
+                frame = int(np.argwhere(bad)[0][0])
+                raise ValueError(
+                    f"{path}: {name} hold non-finite values (NaN or inf), first at "
+                    f"frame {frame}"
+                )
         return log
 
     def scenario(self) -> Scenario:

@@ -11,21 +11,23 @@ defaults, as ``manipulation.station.LoadScenario`` does::
         data="random_seed: 7\\ncameras: {}",
     )
 
-Unknown fields and bad values fail with a :class:`ScenarioError` that names the file
-(or ``<data>``) and the field.
+Unknown fields, bad values and YAML syntax errors fail with a :class:`ScenarioError`
+that names the file (or ``<data>``) and the field (or the line and column).
 """
 
 import dataclasses as dc
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
+import yaml
+from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
 from pydrake.multibody.parsing import ModelDirective
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
+from lfd_drake.fileio import yaml_error_message
 from lfd_drake.sim.panda import HOME_Q, VISUAL_MAX_FACES
 
 
@@ -208,6 +210,68 @@ def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
     return scenario
 
 
+#: What Drake's typed YAML loader raises for a value of the wrong type or an
+#: unknown field.
+_LOAD_ERRORS = (RuntimeError, ValueError, TypeError, AssertionError)
+
+
+def _fails(tree: dict) -> bool:
+    try:
+        yaml_load_typed(schema=Scenario, data=yaml_dump(tree), defaults=Scenario())
+    except _LOAD_ERRORS:
+        return True
+    return False
+
+
+def _culprit(doc: object) -> str:
+    """The dotted path (``objects[0].initial_opening``) of the first field of the
+    YAML document ``doc`` that the typed loader rejects on its own; ``""`` if
+    none does alone."""
+    path: list[str | int] = []
+
+    def tree(leaf: object) -> dict:
+        for key in reversed(path):
+            leaf = [leaf] if isinstance(key, int) else {key: leaf}
+        assert isinstance(leaf, dict)
+        return leaf
+
+    value = doc
+    while isinstance(value, dict | list):
+        items = value.items() if isinstance(value, dict) else enumerate(value)
+        for key, item in items:
+            path.append(key)
+            if _fails(tree(item)):
+                value = item
+                break
+            path.pop()
+        else:
+            break
+    text = ""
+    for key in path:
+        text += f"[{key}]" if isinstance(key, int) else (f".{key}" if text else key)
+    return text
+
+
+def _plain_tree(data: str) -> object:
+    """``data`` as plain YAML (``None`` for an empty document); ``{}`` where it
+    uses Drake's typed tags, such as ``!FovDegrees`` in a dumped scenario, which
+    only the typed loader reads. A syntax error raises ``yaml.YAMLError``."""
+    try:
+        return yaml_load(data=data)
+    except yaml.constructor.ConstructorError:
+        return {}
+
+
+def _load_error(where: str, exc: Exception, doc: object) -> ScenarioError:
+    """A :class:`ScenarioError` for what the typed loader raised on ``doc``,
+    naming the field."""
+    try:
+        field = _culprit(doc) if isinstance(doc, dict) else ""
+    except Exception:  # noqa: BLE001 - only the message gets less precise
+        field = ""
+    return ScenarioError(f"{where}: {field}: {exc}" if field else f"{where}: {exc}")
+
+
 def LoadScenario(
     *,
     filename: str | Path | None = None,
@@ -228,9 +292,18 @@ def LoadScenario(
     if data is not None:
         where = f"{where} + <data>" if filename is not None else "<data>"
         try:
-            scenario = yaml_load_typed(schema=Scenario, data=data, defaults=scenario)
-        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-            raise ScenarioError(f"<data>: {e}") from e
+            doc = _plain_tree(data) if data.strip() else None
+        except yaml.YAMLError as e:
+            raise ScenarioError(yaml_error_message("<data>", e)) from None
+        try:
+            if doc is not None:  # else an empty document: nothing to layer
+                scenario = yaml_load_typed(
+                    schema=Scenario, data=data, defaults=scenario
+                )
+        except yaml.YAMLError as e:  # a tag the typed loader cannot construct
+            raise ScenarioError(yaml_error_message("<data>", e)) from None
+        except _LOAD_ERRORS as e:
+            raise _load_error("<data>", e, doc) from e
         if scenario.base:
             raise ScenarioError("<data>: base: only a scenario file can name a base")
     return ValidateScenario(scenario, where)
@@ -241,11 +314,19 @@ def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenar
     cleared)."""
     if not path.exists():
         raise ScenarioError(f"{path}: scenario file not found")
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
     if path.resolve() in seen:
         chain = " -> ".join(str(p) for p in (*seen, path.resolve()))
         raise ScenarioError(f"{path}: base: the scenario files form a cycle ({chain})")
     try:
         doc = yaml_load(filename=str(path))
+    except yaml.YAMLError as e:
+        raise ScenarioError(yaml_error_message(str(path), e)) from None
+    except (OSError, UnicodeDecodeError) as e:
+        why = getattr(e, "strerror", None) or e
+        raise ScenarioError(f"{path}: cannot read: {why}") from None
+    try:
         base = doc.get("base", "") if isinstance(doc, dict) else ""
         if base:
             if not (path.parent / base).exists():
@@ -258,8 +339,8 @@ def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenar
         )
     except ScenarioError:
         raise
-    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-        raise ScenarioError(f"{path}: {e}") from e
+    except _LOAD_ERRORS as e:
+        raise _load_error(str(path), e, doc) from e
     scenario.base = ""
     return scenario
 

@@ -525,6 +525,10 @@ def _add_panda_controller(builder, plant, scenario: Scenario) -> dict:
     }
 
 
+def _joint_names(plant: MultibodyPlant, instance) -> list[str]:
+    return sorted(plant.get_joint(i).name() for i in plant.GetJointIndices(instance))
+
+
 def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
     try:
         instance = plant.GetModelInstanceByName(obj.name)
@@ -532,6 +536,17 @@ def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
         raise ScenarioError(
             f"objects: '{obj.name}' is not a model instance in the directives"
         ) from e
+    if not plant.HasJointNamed(obj.outcome_joint, instance):
+        raise ScenarioError(
+            f"objects: '{obj.name}'.outcome_joint: no joint '{obj.outcome_joint}' "
+            f"in model instance '{obj.name}' (its joints: "
+            f"{', '.join(_joint_names(plant, instance))})"
+        )
+    if not plant.HasBodyNamed(obj.base_body, instance):
+        raise ScenarioError(
+            f"objects: '{obj.name}'.base_body: no body '{obj.base_body}' in model "
+            f"instance '{obj.name}'"
+        )
     joint = plant.GetJointByName(obj.outcome_joint, instance)
     base = plant.GetBodyByName(obj.base_body, instance)
     signal = obj.opening_signal
@@ -572,9 +587,12 @@ def MakeStation(
     scene_graph.set_name("scene_graph")
     parser = Parser(plant)
     ConfigurePackageMap(parser, scenario)
-    ProcessModelDirectives(
-        ModelDirectives(directives=scenario.directives), plant, parser
-    )
+    try:
+        ProcessModelDirectives(
+            ModelDirectives(directives=scenario.directives), plant, parser
+        )
+    except RuntimeError as e:
+        raise ScenarioError(f"directives: {str(e).removeprefix('error: ')}") from e
     try:
         panda = plant.GetModelInstanceByName(scenario.robot.model_instance)
     except RuntimeError as e:
@@ -656,6 +674,33 @@ def RandomizeObjects(
         plant.SetPositions(plant_context, q)
         poses[obj.name] = X_WO
     return poses
+
+
+def CheckOpenings(
+    station: Diagram, scenario: Scenario, openings: dict[str, float]
+) -> None:
+    """Raises :class:`ScenarioError` unless every name of ``openings`` is an
+    object of the scenario and its value is finite and within the limits of the
+    object's ``outcome_joint``."""
+    plant = GetPlant(station)
+    objects = {obj.name: obj for obj in scenario.objects}
+    for name, value in openings.items():
+        if name not in objects:
+            raise ScenarioError(
+                f"opening of '{name}': not an object of the scenario (objects: "
+                f"{', '.join(sorted(objects)) or 'none'})"
+            )
+        obj = objects[name]
+        instance = plant.GetModelInstanceByName(name)
+        joint = plant.GetJointByName(obj.outcome_joint, instance)
+        low = float(joint.position_lower_limits()[0])
+        high = float(joint.position_upper_limits()[0])
+        unit = "rad" if obj.kind == "hinged_lid" else "m"
+        if not (np.isfinite(value) and low <= value <= high):
+            raise ScenarioError(
+                f"opening of '{name}': {value:g} {unit} is outside the limits "
+                f"[{low:g}, {high:g}] {unit} of its joint '{obj.outcome_joint}'"
+            )
 
 
 def ResetRobot(

@@ -19,7 +19,13 @@ from lfd_drake.perception.systems import (
     SegmentationConfigFor,
 )
 from lfd_drake.sim.scenario import LoadScenario, Scenario
-from lfd_drake.sim.station import GetPlant, MakeStation, RandomizeObjects, ResetRobot
+from lfd_drake.sim.station import (
+    CheckOpenings,
+    GetPlant,
+    MakeStation,
+    RandomizeObjects,
+    ResetRobot,
+)
 from lfd_drake.tools.settings import RenderSettings, scenario_path
 
 __all__ = [
@@ -50,6 +56,7 @@ def CaptureCameraImages(
             f"{sorted(scenario.cameras)})"
         )
     station = MakeStation(scenario)
+    CheckOpenings(station, scenario, openings or {})
     simulator = Simulator(station)
     context = simulator.get_mutable_context()
     rng = np.random.default_rng(scenario.random_seed if seed is None else seed)

@@ -12,6 +12,7 @@ imports it to build its parser.
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,6 +22,7 @@ __all__ = [
     "BENCHMARKS",
     "BenchSettings",
     "RenderSettings",
+    "check_bounds",
     "scenario_path",
     "worker_counts",
 ]
@@ -54,6 +56,28 @@ def worker_counts(workers: str | Sequence[int]) -> list[int]:
     return counts
 
 
+def check_bounds(settings: Any) -> None:
+    """Raises ``ValueError`` naming the field unless every number of the
+    dataclass ``settings`` that is an option is finite and within its metadata's
+    bounds (``min``, default 0; ``positive``; ``max``: as the command line checks
+    them, :func:`lfd_drake.cli.options.number`)."""
+    for f in dc.fields(settings):
+        value = getattr(settings, f.name)
+        if "help" not in f.metadata or isinstance(value, bool):
+            continue
+        if not isinstance(value, int | float):
+            continue
+        low, high = f.metadata.get("min", 0), f.metadata.get("max")
+        if not math.isfinite(value):
+            raise ValueError(f"{f.name} must be finite, got {value}")
+        if f.metadata.get("positive") and value <= 0:
+            raise ValueError(f"{f.name} must be positive, got {value}")
+        if low is not None and value < low:
+            raise ValueError(f"{f.name} must be >= {low}, got {value}")
+        if high is not None and value > high:
+            raise ValueError(f"{f.name} must be <= {high}, got {value}")
+
+
 def _opt(default: Any, help: str, **metadata: Any) -> Any:
     """A dataclass field that is also a command-line option."""
     return dc.field(default=default, metadata={"help": help, **metadata})
@@ -74,15 +98,18 @@ class RenderSettings:
         False, "overlay the segmented object and its bounding box"
     )
 
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
 
 @dc.dataclass(frozen=True, kw_only=True)
 class BenchSettings:
     """The options of the benchmarks (each reads those it needs)."""
 
     scenario: str = _opt("box1", SCENARIO_HELP, parse=scenario_path)
-    seconds: float = _opt(5.0, "station: simulated seconds")
+    seconds: float = _opt(5.0, "station: simulated seconds", positive=True)
     seed: int = _opt(0, "seed")
-    views: int = _opt(16, "perception: views each")
+    views: int = _opt(16, "perception: views each", min=1)
     pcae: str | None = _opt(None, "perception: PCAE weights file, or task | generic")
     objects: str = _opt(
         "box1,box2",
@@ -103,19 +130,20 @@ class BenchSettings:
         group=ROLLOUTS_GROUP,
     )
     address: str | None = _opt(None, "ray: auto or HOST:PORT", group=ROLLOUTS_GROUP)
-    rollouts: int = _opt(8, "rollouts per count", group=ROLLOUTS_GROUP)
+    rollouts: int = _opt(8, "rollouts per count", group=ROLLOUTS_GROUP, min=1)
     method: str = _opt("ours", "rollouts: goal model", group=ROLLOUTS_GROUP)
     data: str | None = _opt(
         None, "dataset dir (default data/standard)", group=ROLLOUTS_GROUP
     )
     #: ``None``: 3 for ``rollouts``, 20 for ``train``.
-    demos: int | None = _opt(None, "3 rollouts, 20 train", group=ROLLOUTS_GROUP)
+    demos: int | None = _opt(None, "3 rollouts, 20 train", group=ROLLOUTS_GROUP, min=1)
     #: ``None``: 20 for ``rollouts``, 400 for ``train``.
     epochs: int | None = _opt(None, "20 rollouts, 400 train", group=ROLLOUTS_GROUP)
     duration: float | None = _opt(
         None,
         "rollouts: DMP duration [s] (default: the demos' mean)",
         group=ROLLOUTS_GROUP,
+        positive=True,
     )
     settle: float = _opt(1.5, "rollouts: settling time [s]", group=ROLLOUTS_GROUP)
     profile: str | None = _opt(
@@ -124,3 +152,6 @@ class BenchSettings:
         metavar="FILE",
         group=ROLLOUTS_GROUP,
     )
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
