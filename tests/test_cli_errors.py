@@ -70,6 +70,8 @@ def files(tmp_path_factory) -> Path:
     (d / "text.npz").write_text("not an archive\n")
     (d / "existing.html").write_text("<html></html>")
     (d / "dir").mkdir()
+    (d / "pretrain").mkdir()
+    (d / "pretrain" / "corpus.npz").write_bytes(b"PK\x03\x04 truncated")
     return d
 
 
@@ -102,6 +104,10 @@ CASES = {
         ["joint.scenario.yaml", "outcome_joint", "lid_hinge9"],
     ),
     "render-out-dir": (["render", "--out", "{d}/dir"], ["dir", "is a directory"]),
+    "pretrain-corpus-truncated": (
+        ["pretrain-pcae", "--out", "{d}/pretrain", "--epochs", "1"],
+        ["corpus.npz", "damaged"],
+    ),
     "bench-seconds-0": (["bench", "station", "--seconds", "0"], ["--seconds"]),
     "bench-seconds-neg": (["bench", "station", "--seconds", "-1"], ["--seconds"]),
     "bench-seconds-nan": (["bench", "station", "--seconds", "nan"], ["--seconds"]),

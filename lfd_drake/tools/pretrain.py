@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -202,8 +203,7 @@ def pretrain_main(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     corpus_file = out / "corpus.npz"
     if corpus_file.exists():
-        with np.load(corpus_file) as f:
-            corpus = {k: f[k] for k in f.files}
+        corpus = _read_npz(corpus_file, "clouds")
         print(f"reusing {corpus_file} ({len(corpus['clouds'])} clouds)")
     else:
         t = time.time()
@@ -291,12 +291,27 @@ def HeldOutProbeSet(
     }
 
 
+def _read_npz(path: Path, required: str) -> dict:
+    """The arrays of a stored corpus or probe set; a damaged or foreign file raises
+    ``ValueError`` naming it (move it aside to render the clouds anew)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(
+            f"{path}: damaged or not a cloud archive ({type(e).__name__}: {e}); "
+            "move it aside to render the clouds anew"
+        ) from None
+    if required not in arrays:
+        raise ValueError(f"{path}: no '{required}' array; move it aside")
+    return arrays
+
+
 def _probe_set(out: Path, n_per_object: int) -> dict:
     """``out/probe.npz``, rendered once."""
     path = out / "probe.npz"
     if path.exists():
-        with np.load(path) as f:
-            return {k: f[k] for k in f.files}
+        return _read_npz(path, "clouds")
     probe = HeldOutProbeSet(n_per_object)
     tmp = out / ".probe.tmp.npz"
     np.savez_compressed(tmp, **probe)
