@@ -30,11 +30,25 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
 from tqdm import tqdm
 
 from lfd_drake.fileio import save_figure
-from lfd_drake.perception.systems import LoadPcae
+from lfd_drake.perception.geometry import resample_points
+from lfd_drake.perception.pose import to_object_frame
+from lfd_drake.perception.shapes import make_corpus
+from lfd_drake.perception.systems import (
+    LoadPcae,
+    ObjectPoseEstimator,
+    ObjectSegmenter,
+    PoseConfigFor,
+    RobotLabels,
+    SegmentationConfigFor,
+)
 from lfd_drake.resources import diagrams_dir
+from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.scripted import OBJECT_GEOMETRY
+from lfd_drake.sim.station import GetPlant, MakeStation, ResetRobot
 from lfd_drake.tools.generic_corpus import BuildGenericCorpus
 
 #: Seed of the held-out box1/box2 probe views (box2: this + 1000); training renders
@@ -57,21 +71,6 @@ def RenderObjectClouds(
     sometimes occludes the box), noisy depth, the real segmentation and pose
     estimate. Samples with no observation are skipped (and counted).
     """
-    from pydrake.math import RigidTransform, RollPitchYaw
-
-    from lfd_drake.perception.geometry import resample_points
-    from lfd_drake.perception.pose import to_object_frame
-    from lfd_drake.perception.systems import (
-        ObjectPoseEstimator,
-        ObjectSegmenter,
-        PoseConfigFor,
-        RobotLabels,
-        SegmentationConfigFor,
-    )
-    from lfd_drake.sim.scenario import LoadScenario
-    from lfd_drake.sim.scripted import OBJECT_GEOMETRY
-    from lfd_drake.sim.station import GetPlant, MakeStation, ResetRobot
-
     scenario = LoadScenario(
         filename=scenario_file, data="cameras: {camera: {rgb: false}}"
     )
@@ -162,8 +161,6 @@ def BuildCorpus(
     progress: bool = True,
 ) -> dict:
     """Rendered clouds of each object plus synthetic primitives, with labels."""
-    from lfd_drake.perception.shapes import make_corpus
-
     parts, kinds, angles = _render_objects(
         objects, n_per_object, seed, n_points, progress
     )
