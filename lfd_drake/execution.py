@@ -291,6 +291,7 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
                 futures[solos[-1].submit(_execute, job, None, True)] = (job, True)
             broken: list[Job] = []
             crash: BaseException | None = None
+            stopped = False
             try:
                 for fut in as_completed(futures):
                     job, alone = futures[fut]
@@ -308,12 +309,17 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
                 # Stopped from outside (the consumer closed the iterator, an
                 # interrupt, SIGTERM in the CLI): the running jobs' results are not
                 # wanted, so their workers go too instead of running on, orphaned.
+                # The futures are left to the shutdown: loky's manager thread sets
+                # an exception on each pending one, and a future cancelled under it
+                # makes that thread fail and the interpreter's exit hang.
+                stopped = True
                 if ex is not None:
                     ex.shutdown(wait=False, kill_workers=True)
                 raise
             finally:
-                for fut in futures:
-                    fut.cancel()
+                if not stopped:
+                    for fut in futures:
+                        fut.cancel()
                 for solo in solos:
                     solo.shutdown(wait=True, kill_workers=True)
             broken.sort(key=lambda j: order[j.key])

@@ -303,6 +303,12 @@ _PROBE = np.random.default_rng(1).normal(size=(3, 32, 3)).astype(np.float32) * 0
 _CODES = _PCAE.transform(_PROBE)
 
 
+def _assert_codes(codes: np.ndarray) -> None:
+    # The same weights give the same codes up to float32 rounding: torch's thread
+    # count (which a UMAP fit elsewhere in the session may change) reorders sums.
+    np.testing.assert_allclose(codes, _CODES, rtol=1e-5, atol=1e-6)
+
+
 def _rewrite_member(data: bytes, name: str, change) -> bytes:
     """The archive with member ``name`` (an array) replaced by ``change(array)``."""
     src = zipfile.ZipFile(io.BytesIO(data))
@@ -369,7 +375,7 @@ def _check_mutated_weights(data: bytes) -> None:
         except WeightsError as e:
             assert str(e).startswith(str(path))
             return
-        np.testing.assert_array_equal(pcae.transform(_PROBE), _CODES)
+        _assert_codes(pcae.transform(_PROBE))
 
 
 @PROPERTY
@@ -404,7 +410,7 @@ def test_the_environment_names_the_weights_of_every_command(tmp_path, monkeypatc
     good = tmp_path / "good.npz"
     good.write_bytes(_WEIGHTS)
     monkeypatch.setenv(PCAE_ENV, str(good))
-    np.testing.assert_array_equal(LoadPcae().transform(_PROBE), _CODES)
+    _assert_codes(LoadPcae().transform(_PROBE))
     bad = tmp_path / "nan.npz"
     bad.write_bytes(
         _rewrite_member(
