@@ -404,3 +404,40 @@ def test_an_unwritable_directory_is_named_not_the_temporary_file(tmp_path, monke
     with pytest.raises(PermissionError) as info:
         fileio.atomic_write_bytes(tmp_path / "o.png", b"x")
     assert info.value.filename == str(tmp_path / "o.png")
+
+
+def test_sigterm_of_a_local_monitoring_run_exits_and_a_rerun_completes(tmp_path):
+    # Jobs still queued in the loky pool when the signal comes: the run must exit
+    # 143 at once (a stop used to cancel their futures under loky's shutdown, which
+    # killed its manager thread and hung the interpreter's exit).
+    data = tmp_path / "demos"
+    rec = subprocess.run(
+        [sys.executable, "-m", "lfd_drake.cli", "record", "--object", "box1"]
+        + ["--skill", "open", "--mode", "keyframe", "--positives", "6"]
+        + ["--near-misses", "2", "--seed", "5", "--out", str(data)],
+        capture_output=True,
+        text=True,
+    )
+    assert rec.returncode == 0, rec.stderr
+    out = tmp_path / "mon"
+    argv = [sys.executable, "-m", "lfd_drake.cli", "experiment", "monitoring"]
+    argv += ["--data", str(data), "--methods", "pca", "--seeds", "8", "--quiet"]
+    argv += ["--no-plots", "--backend", "local", "--workers", "2", "--out", str(out)]
+    results = out / "results.jsonl"
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 300
+        while not (results.exists() and results.read_text().strip()):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert rc == 143
+    kept = len(results.read_text().splitlines())
+    assert 1 <= kept < 8
+    again = subprocess.run(argv + ["--json"], capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert len(results.read_text().splitlines()) == 8
