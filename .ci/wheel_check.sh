@@ -47,7 +47,8 @@ for pattern in (
     "lfd_drake/models/package.xml",
     "lfd_drake/diagrams/*.scenario.yaml",
     "lfd_drake/datasets/*.yaml",
-    "lfd_drake/weights/pcae_encoder.npz",
+    "lfd_drake/weights/pcae_task.npz",
+    "lfd_drake/weights/pcae_generic.npz",
 ):
     if not any(fnmatch(n, pattern) for n in names):
         sys.exit(f"wheel check: {sys.argv[1]} has no {pattern}")

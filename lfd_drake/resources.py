@@ -159,7 +159,7 @@ def model_file(name: str) -> Path:
 
 
 def weights_file(name: str) -> Path:
-    """The path of the shipped weights file ``name`` (e.g. ``pcae_encoder.npz``).
+    """The path of the shipped weights file ``name`` (e.g. ``pcae_generic.npz``).
 
     The path is returned whether or not the file exists: the loaders name a missing
     file and say how to make it (e.g. :func:`lfd_drake.perception.systems.LoadPcae`).

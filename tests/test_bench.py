@@ -124,8 +124,16 @@ def test_bench_train_cli_json(tiny_data):
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert res["demos"] == 2 and res["epochs"] == 3
     assert res["frames"] > 2 * 20  # two demos of several seconds at 10 Hz
-    for key in ("train_seconds", "seconds_per_epoch", "hmm_fit_seconds"):
+    for key in (
+        "train_seconds",
+        "seconds_per_epoch",
+        "train_cpu_seconds",
+        "hmm_fit_seconds",
+    ):
         assert _positive_finite(res[key]), key
+    # The first optimiser's one-time import is timed apart from the training.
+    assert math.isfinite(res["optimizer_import_seconds"])
+    assert res["optimizer_import_seconds"] >= 0
     assert res["hmm_states"] >= 2
 
 

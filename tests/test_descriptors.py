@@ -253,3 +253,42 @@ def test_dataset_features_rerender_resume_and_load(tmp_path):
         compute_dataset_features(tmp_path, "gasd", progress=False)
     with pytest.raises(ValueError, match="stale"):
         load_feature_kind(tmp_path, moved, "gasd")
+
+
+def test_pcae_variant_kinds_use_the_stored_features_of_that_variant(tmp_path):
+    from lfd_drake.data.features import load_feature_kind, stored_pcae_variant
+    from lfd_drake.data.store import DemoSet
+    from lfd_drake.perception.systems import PcaeIdentity
+    from lfd_drake.tools.features import compute_dataset_features
+
+    demo = _rendered_demo()
+    # A demo recorded with the generic PCAE says so in its params (the recorder
+    # writes PcaeIdentity); one without it is from before: the task weights.
+    demo.params["pcae"] = PcaeIdentity("generic")
+    assert demo.params["pcae"]["variant"] == "generic"
+    assert PcaeIdentity("task")["file"] == "pcae_task.npz"
+    assert stored_pcae_variant(demo) == "generic"
+    legacy = dict(demo.params)
+    legacy.pop("pcae")
+    import dataclasses
+
+    assert stored_pcae_variant(dataclasses.replace(demo, params=legacy)) == "task"
+    DemoSet.in_dir(tmp_path, "box1", "open", "keyframe").append(demo)
+    # The stored features serve pcae_generic without a side-car ...
+    x, valid = load_feature_kind(tmp_path, demo, "pcae_generic")
+    np.testing.assert_array_equal(x, demo.features)
+    # ... while pcae_task needs one, computed with the task weights.
+    with pytest.raises(ValueError, match=r"features_pcae_task.*dataset features"):
+        load_feature_kind(tmp_path, demo, "pcae_task")
+    s = compute_dataset_features(tmp_path, "pcae_task", progress=False)
+    assert s["sets"]["box1_open_keyframe"]["computed"] == 1
+    task, valid = load_feature_kind(tmp_path, demo, "pcae_task")
+    assert task.shape == (3, 128) and valid.all()
+    # It is the task encoder's code of the re-rendered cloud: not the generic one's.
+    both = compute_dataset_features(tmp_path, "pcae_generic", progress=False)
+    assert both["sets"]["box1_open_keyframe"]["computed"] == 1
+    from lfd_drake.data.features import features_path, read_sidecar
+
+    rec = read_sidecar(features_path(tmp_path, demo.set_key))[0]
+    generic = rec["features_pcae_generic"]
+    assert np.isfinite(generic).all() and np.abs(generic - task).max() > 1e-2

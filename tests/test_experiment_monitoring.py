@@ -22,7 +22,11 @@ from lfd_drake.data.store import DemoSet
 from lfd_drake.experiments.monitoring import read_results, run_monitoring
 from lfd_drake.experiments.monitoring_report import format_tables
 from lfd_drake.experiments.runner import RESULTS_FILE
-from lfd_drake.experiments.settings import MonitoringRun, MonitoringSettings
+from lfd_drake.experiments.settings import (
+    APART_KINDS,
+    MonitoringRun,
+    MonitoringSettings,
+)
 from lfd_drake.learning.pipeline import expand_methods, method_applies
 from lfd_drake.learning.pipeline_settings import split_counts, split_indices
 
@@ -440,3 +444,260 @@ def test_cli_json(base_run, data_dir, tmp_path, capsys):
     assert printed["methods"] == ["pca"]
     assert printed["run"]["skipped"] == 4 and printed["run"]["computed"] == 0
     assert printed["table_6_1"]["pca"] == summary0["table_6_1"]["pca"]
+
+
+# --------------------------------------------------------------------------- kinds
+
+#: The close task of the per-kind tests: a third of its near-misses are
+#: ``pushed_box``, whose features follow a positive's (the failure is invisible).
+N_KIND_NM = {"stops_halfway": 2, "goes_back": 2, "pushed_box": 2}
+
+
+def make_kind_dataset(directory: Path) -> Path:
+    """One keyframe close task: 8 positives, 6 near-misses of three kinds."""
+    rng = np.random.default_rng(7)
+    W = rng.normal(size=(4, 128))
+    common = dict(object="box1", skill="close", mode="keyframe")
+    demos = []
+    for i in range(N_POS):
+        T = int(rng.integers(6, 10))
+        s = np.clip(np.linspace(0, 1, T) + 0.02 * rng.normal(size=T), 0, 1)
+        demos.append(progress_demo(rng, W, s, index=i, label="positive", **common))
+    j = N_POS
+    for kind, n in N_KIND_NM.items():
+        for _ in range(n):
+            T = int(rng.integers(6, 10))
+            s = {
+                "stops_halfway": np.linspace(0, 0.5, T),
+                "goes_back": np.concatenate(
+                    [np.linspace(0, 0.8, T - T // 3), np.linspace(0.8, 0.1, T // 3)]
+                ),
+                "pushed_box": np.clip(
+                    np.linspace(0, 1, T) + 0.02 * rng.normal(size=T), 0, 1
+                ),
+            }[kind]
+            demos.append(
+                progress_demo(
+                    rng, W, s, index=j, label="near_miss", kind=kind, **common
+                )
+            )
+            j += 1
+    DemoSet.in_dir(directory, "box1", "close", "keyframe").extend(demos)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def kind_data(tmp_path_factory) -> Path:
+    return make_kind_dataset(tmp_path_factory.mktemp("kinds"))
+
+
+KIND_RUN = dict(
+    methods="ours,pca", seeds=3, epochs=20, eval_every=10, plots=False, **HMM
+)
+
+
+@pytest.fixture(scope="module")
+def kind_runs(kind_data, tmp_path_factory):
+    """The close task with the default apart kinds and with none."""
+    root = tmp_path_factory.mktemp("kindruns")
+    apart = _monitoring(kind_data, out=root / "apart", **KIND_RUN)
+    mixed = _monitoring(kind_data, out=root / "mixed", apart_kinds=(), **KIND_RUN)
+    return root, apart, mixed
+
+
+def _assert_kinds_add_up(r: dict) -> None:
+    """A record's per-kind counts give its headline numbers exactly."""
+    kinds = r["per_kind"]
+    n = sum(c["n"] for c in kinds.values())
+    assert n == r["n_test"] + r["n_near_miss"]
+    assert kinds["positive"]["n"] == r["n_test"]
+    assert sum(c["normal_correct"] for c in kinds.values()) / n == pytest.approx(
+        r["accuracy"], abs=1e-12
+    )
+    assert sum(c["optimal_correct"] for c in kinds.values()) / n == pytest.approx(
+        r["optimal_accuracy"], abs=1e-12
+    )
+    assert kinds["positive"]["normal_correct"] / r["n_test"] == pytest.approx(
+        r["positive_accuracy"]
+    )
+    nm = {k: c for k, c in kinds.items() if k != "positive"}
+    assert sum(c["n"] for c in nm.values()) == r["n_near_miss"]
+    assert {k: c["n"] for k, c in nm.items()} == {
+        k: r["near_miss_kinds"].count(k) for k in set(r["near_miss_kinds"])
+    }
+    assert sum(c["normal_correct"] for c in nm.values()) / r[
+        "n_near_miss"
+    ] == pytest.approx(r["near_miss_accuracy"])
+
+
+def test_optimal_threshold_choice():
+    from lfd_drake.experiments.monitoring_kinds import choose_optimal_threshold
+    from lfd_drake.learning.goal_model import optimal_threshold_accuracy
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        pos, neg = rng.normal(1, 1, 5), rng.normal(0, 1, 4)
+        pv, nv = rng.random(5) > 0.2, rng.random(4) > 0.2
+        thr = choose_optimal_threshold(pos, neg, pv, nv, 0.5)
+        acc = ((pv & (pos >= thr)).sum() + (~(nv & (neg >= thr))).sum()) / 9
+        assert acc == optimal_threshold_accuracy(pos, neg, pv, nv)
+    # Every threshold in (1, 2] separates these: the one nearest the normal one.
+    assert choose_optimal_threshold([2, 3], [0, 1], [1, 1], [1, 1], 2.6) == 2.0
+    assert choose_optimal_threshold([2, 3], [0, 1], [1, 1], [1, 1], -5) == 2.0
+    # Ties in distance go to the lower threshold.
+    assert choose_optimal_threshold([1, 3], [2], [1, 1], [1], 2.0) == 1.0
+    assert choose_optimal_threshold([1, 3], [2], [1, 1], [1], 2.9) == 3.0
+
+
+def test_per_kind_counts_add_up_to_the_headline(base_run):
+    out, summary = base_run
+    recs = _lines(out / RESULTS_FILE)
+    for r in recs:
+        _assert_kinds_add_up(r)
+        assert set(r["near_miss_kinds"]) <= {"stops_halfway", "goes_back"}
+        # No pushed_box in this data: nothing apart, the draw of the old code.
+        assert r["apart"] == {} and r["apart_ids"] == []
+        assert r["settings"]["apart_kinds"] == list(APART_KINDS)
+        task = r["task"]
+        nm_all = split_indices(N_POS, N_NM, r["seed"], task)["near_miss"]
+        assert r["near_miss_ids"] == [N_POS + int(i) for i in nm_all]
+    for task in ("box1_open_keyframe", "drawer_open_continuous"):
+        for m in ("ours", "pca"):
+            e = summary["per_task"][task][m]
+            rs = [x for x in recs if x["task"] == task and x["method"] == m]
+            for kind, c in e["per_kind"].items():
+                got = [x["per_kind"][kind] for x in rs if kind in x["per_kind"]]
+                assert c["n"] == sum(g["n"] for g in got)
+                assert c["n_seeds"] == len(got)
+                assert c["normal"] == pytest.approx(
+                    sum(g["normal_correct"] for g in got) / c["n"]
+                )
+            assert e["apart"] is None or e["apart"] == {}
+    table = (out / "table.txt").read_text()
+    assert "Per near-miss kind" in table and "stops_halfway" in table
+    assert (out / "per_kind.csv").read_text().startswith("task,object,skill,mode")
+    assert summary["files"]["per_kind_md"] == "per_kind.md"
+
+
+def test_pushed_box_is_left_out_of_the_headline_and_reported_apart(kind_runs):
+    root, apart, mixed = kind_runs
+    pushed_ids = list(range(N_POS + 4, N_POS + 6))
+    a = {_key(r): r for r in _lines(root / "apart" / RESULTS_FILE)}
+    b = {_key(r): r for r in _lines(root / "mixed" / RESULTS_FILE)}
+    assert a.keys() == b.keys() and len(a) == 2 * 3
+    seen_pushed_in_mix = False
+    for k, r in a.items():
+        assert r["error"] is None and b[k]["error"] is None
+        _assert_kinds_add_up(r)
+        _assert_kinds_add_up(b[k])
+        # Headline: test positives and as many near-misses, none of them pushed_box.
+        assert "pushed_box" not in r["per_kind"]
+        assert "pushed_box" not in r["near_miss_kinds"]
+        assert not set(r["near_miss_ids"]) & set(pushed_ids)
+        assert r["n_near_miss"] == r["n_test"] == 2
+        # Apart: every pushed_box demo, scored with the same model and thresholds.
+        assert r["apart_ids"] == pushed_ids
+        assert r["apart"]["pushed_box"]["n"] == 2
+        # The positives' split does not depend on the rule.
+        for f in ("train_ids", "val_ids", "test_ids"):
+            assert r[f] == b[k][f]
+        # Without apart kinds every near-miss is in the draw (the old protocol).
+        assert b[k]["apart"] == {} and b[k]["apart_ids"] == []
+        nm_all = split_indices(N_POS, 6, r["seed"], r["task"])["near_miss"]
+        assert b[k]["near_miss_ids"] == [N_POS + int(i) for i in nm_all]
+        seen_pushed_in_mix |= "pushed_box" in b[k]["near_miss_kinds"]
+        if r["method"] == "pca":  # no training noise: the same fit in both runs
+            assert r["threshold"] == b[k]["threshold"]
+    assert seen_pushed_in_mix
+    task = "box1_close_keyframe"
+    for m in ("ours", "pca"):
+        e = apart["per_task"][task][m]
+        assert set(e["apart"]) == {"pushed_box"} and e["apart"]["pushed_box"]["n"] == 6
+        assert "pushed_box" not in e["per_kind"]
+        cell = apart["apart"][m]["keyframe"]["close"]["pushed_box"]
+        assert cell["n"] == 6 and cell["n_tasks"] == 1
+        assert cell["normal"] == e["apart"]["pushed_box"]["normal"]
+        # The headline mean is that of the per-seed accuracies from the counts.
+        accs = [
+            sum(c["normal_correct"] for c in r["per_kind"].values())
+            / sum(c["n"] for c in r["per_kind"].values())
+            for r in a.values()
+            if r["method"] == m
+        ]
+        assert apart["table_6_1"][m]["keyframe"]["normal"]["mean"] == pytest.approx(
+            np.mean(accs)
+        )
+        assert mixed["apart"] == {}
+    assert apart["apart_kinds"] == list(APART_KINDS) and mixed["apart_kinds"] == []
+    table = (root / "apart" / "table.txt").read_text()
+    assert "pushed_box (apart)" in table and "Apart: pca keyframe close" in table
+    rows = (root / "apart" / "per_kind.csv").read_text().splitlines()
+    assert sum(",pushed_box,apart," in row for row in rows) == 2
+    md = (root / "apart" / "per_kind.md").read_text()
+    assert "| box1_close_keyframe | box1 | close | keyframe | pca | pushed_box" in md
+
+
+def test_apart_kinds_are_part_of_the_stored_settings(kind_runs, kind_data, tmp_path):
+    """Records computed with other apart kinds are refused, naming the option;
+    records stored before the option existed read as no apart kinds."""
+    root, _, mixed = kind_runs
+    out = tmp_path / "out"
+    shutil.copytree(root / "mixed", out)
+    with pytest.raises(ValueError, match=r"differing in \['apart_kinds'\]"):
+        _monitoring(kind_data, out=out, **KIND_RUN)
+    recs = _lines(out / RESULTS_FILE)
+    for r in recs:
+        del r["settings"]["apart_kinds"]
+        for f in ("per_kind", "apart", "near_miss_kinds", "apart_ids"):
+            del r[f]
+    (out / RESULTS_FILE).write_text("".join(json.dumps(r) + "\n" for r in recs))
+    s = _monitoring(kind_data, out=out, apart_kinds=(), **KIND_RUN)
+    assert s["run"]["computed"] == 0 and s["run"]["skipped"] == 6
+    assert s["table_6_1"] == mixed["table_6_1"]
+    assert s["per_task"]["box1_close_keyframe"]["pca"]["per_kind"] is None
+    assert "Per near-miss kind" not in (out / "table.txt").read_text()
+    with pytest.raises(ValueError, match=r"differing in \['apart_kinds'\]"):
+        _monitoring(kind_data, out=out, **KIND_RUN)
+
+
+def test_cli_apart_kinds(kind_runs, kind_data, tmp_path, capsys):
+    root, _, mixed = kind_runs
+    out = tmp_path / "cli"
+    shutil.copytree(root / "mixed", out)
+    argv = [
+        "experiment", "monitoring", "--data", str(kind_data), "--out", str(out),
+        "--methods", "pca", "--seeds", "3", "--epochs", "20", "--eval-every", "10",
+        "--hmm-restarts", "1", "--json", "--no-plots",
+    ]  # fmt: skip
+    assert main([*argv, "--apart-kinds", ""]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["run"]["skipped"] == 3 and printed["apart_kinds"] == []
+    assert printed["table_6_1"]["pca"] == mixed["table_6_1"]["pca"]
+    assert MonitoringSettings().apart_kinds == (
+        "close/pushed_box",
+        "dragged",
+        "shoved",
+    )
+    assert MonitoringSettings(apart_kinds="a, b").apart_kinds == ("a", "b")
+    with pytest.raises(ValueError):
+        MonitoringSettings(apart_kinds=("a", "a"))
+    # The transfer experiment is not changed by the option.
+    from lfd_drake.experiments.settings import TransferSettings
+
+    assert "apart_kinds" not in TransferSettings().to_dict()
+
+
+def test_apart_entries_name_a_kind_of_one_skill_or_of_every_skill():
+    from lfd_drake.experiments.monitoring_kinds import is_apart, partition_near_misses
+
+    # The default: close's pushed_box (lid shut, box slid) and the drawer's cabinet
+    # moves are apart; open's pushed_box (the lid barely lifts) stays in the mix.
+    assert is_apart("pushed_box", "close", APART_KINDS)
+    assert not is_apart("pushed_box", "open", APART_KINDS)
+    assert is_apart("dragged", "open", APART_KINDS)
+    assert is_apart("shoved", "close", APART_KINDS)
+    assert not is_apart("slipped", "close", APART_KINDS)
+    kinds = ["slipped", "pushed_box", "ajar", "pushed_box"]
+    assert partition_near_misses(kinds, APART_KINDS, "open") == ([0, 1, 2, 3], [])
+    assert partition_near_misses(kinds, APART_KINDS, "close") == ([0, 2], [1, 3])
+    assert partition_near_misses(kinds, ("pushed_box",), "open") == ([0, 2], [1, 3])

@@ -95,7 +95,7 @@ def test_dataset_definitions_and_weights_are_found():
     with pytest.raises(resources.ResourceError, match=r"known: small, standard"):
         resources.dataset_spec_file("huge")
     # The shipped PCAE encoder must be there: nothing trains it at install time.
-    assert resources.weights_file("pcae_encoder.npz").is_file()
+    assert resources.weights_file("pcae_task.npz").is_file()
 
 
 def test_the_package_list_names_every_package_folder():
@@ -150,5 +150,5 @@ def test_the_wheel_holds_the_modules_models_scenarios_datasets_and_weights(tmp_p
     assert "lfd_drake/models/box1.sdf" in expected
     assert "lfd_drake/diagrams/box1.scenario.yaml" in expected
     assert "lfd_drake/datasets/standard.yaml" in expected
-    assert "lfd_drake/weights/pcae_encoder.npz" in expected
+    assert "lfd_drake/weights/pcae_task.npz" in expected
     assert sorted(expected - names) == []

@@ -171,10 +171,10 @@ def test_transform_shapes_and_batch_independence(corpus, trained):
 # -------------------------------------------------------------------- files
 def test_save_load_round_trip(tmp_path, corpus, trained):
     full = trained.save(tmp_path / "pcae_full.npz")
-    enc = trained.save(tmp_path / "pcae_encoder.npz", encoder_only=True)
+    enc = trained.save(tmp_path / "pcae_task.npz", encoder_only=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "pcae_encoder.npz",
         "pcae_full.npz",
+        "pcae_task.npz",
     ]
     assert enc.stat().st_size < 0.5 * full.stat().st_size
     header = read_header(enc)

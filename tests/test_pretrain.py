@@ -39,6 +39,8 @@ def _pretrain(out, epochs: int) -> int:
     return main(
         [
             "pretrain-pcae",
+            "--corpus",
+            "task",
             "--out",
             str(out),
             "--per-object",
@@ -93,7 +95,7 @@ def test_pretraining_writes_corpus_weights_report_and_plot(pretrained):
 
     # The encoder file is what runs online: it encodes like the full model.
     full = PcaeFeatures().load(out / "pcae_full.npz")
-    encoder = LoadPcae(out / "pcae_encoder.npz")
+    encoder = LoadPcae(out / "pcae_task.npz")
     assert encoder.code_dim == 128
     codes = encoder.transform(clouds[:2])
     assert codes.shape == (2, 128) and np.all(np.isfinite(codes))
@@ -211,16 +213,18 @@ def test_generic_pretraining_tiny_run(tmp_path):
     assert "--corpus generic" in report["command"]
     encoder = LoadPcae(tmp_path / "pcae_generic.npz")
     assert encoder.transform(clouds[:1]).shape == (1, 128)
-    assert not (tmp_path / "pcae_encoder.npz").exists()
+    assert not (tmp_path / "pcae_task.npz").exists()
 
 
 def test_shipped_variants_load_by_name():
-    assert PCAE_VARIANTS["task"] == DEFAULT_PCAE_WEIGHTS
-    assert DEFAULT_PCAE_WEIGHTS.name == "pcae_encoder.npz"
+    # The generic (skill-agnostic) PCAE is the default, the task one selectable.
+    assert PCAE_VARIANTS["generic"] == DEFAULT_PCAE_WEIGHTS
+    assert DEFAULT_PCAE_WEIGHTS.name == "pcae_generic.npz"
+    assert PCAE_VARIANTS["task"].name == "pcae_task.npz"
     cloud = primitive_cloud(0, "cylinder")
     generic = LoadPcae("generic")
     code = generic.transform(cloud)
     assert code.shape == (1, 128) and np.all(np.isfinite(code))
     task = LoadPcae("task")
-    np.testing.assert_array_equal(task.transform(cloud), LoadPcae().transform(cloud))
+    np.testing.assert_array_equal(code, LoadPcae().transform(cloud))
     assert not np.allclose(code, task.transform(cloud))

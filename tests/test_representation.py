@@ -23,6 +23,7 @@ from lfd_drake.learning.thesis_network import (
     CONTRASTIVE_MARGINS,
     ThesisModelConfig,
     ThesisNetwork,
+    elman_rnn,
     pad_demos,
     shuffle_batch,
     thesis_losses,
@@ -387,6 +388,70 @@ def test_continuous_fit_does_not_depend_on_the_contrastive_margin(margin) -> Non
 
 
 # --------------------------------------------------------------------------- training
+
+
+@pytest.mark.parametrize("with_h0", [False, True])
+def test_elman_rnn_matches_nn_rnn_values_and_gradients(with_h0: bool) -> None:
+    # The NSP's recurrence with its hand-written backward against torch's nn.RNN.
+    torch.manual_seed(0)
+    rnn = torch.nn.RNN(6, 5, batch_first=True).double()
+    x = torch.randn(3, 9, 6, dtype=torch.float64, requires_grad=True)
+    h0 = torch.randn(1, 3, 5, dtype=torch.float64, requires_grad=True)
+    weights = torch.randn(3, 9, 5, dtype=torch.float64)
+    inputs = [x, *rnn.parameters()] + ([h0] if with_h0 else [])
+    results = []
+    for run in (rnn, lambda v, h: elman_rnn(rnn, v, h)):
+        out, h_n = run(x, h0 if with_h0 else None)
+        loss = (out * weights).sum() + (h_n**2).sum()
+        results.append((out, h_n, torch.autograd.grad(loss, inputs)))
+    (out_ref, h_ref, g_ref), (out, h_n, grads) = results
+    # The same layout as nn.RNN's output (dropout draws its mask in memory order).
+    assert out.shape == out_ref.shape and out.stride() == out_ref.stride()
+    torch.testing.assert_close(out, out_ref, rtol=0, atol=1e-12)
+    torch.testing.assert_close(h_n, h_ref, rtol=0, atol=1e-12)
+    for got, want in zip(grads, g_ref, strict=True):
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-12)
+    with torch.no_grad():  # no gradient needed: nn.RNN itself
+        torch.testing.assert_close(elman_rnn(rnn, x)[0], rnn(x)[0], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="batch-first tanh"):
+        elman_rnn(torch.nn.RNN(6, 5), x)
+
+
+@pytest.mark.parametrize(
+    ("mode", "overrides", "history", "active", "z_last"),
+    [
+        (
+            "continuous",
+            {},
+            [47.294645, 42.508378, 35.402458],
+            None,
+            [-0.745722, -0.647443, -0.352409, -1.062522]
+            + [-0.335661, -0.38605, 0.414734, 0.546332],
+        ),
+        (
+            # An absolute margin above the shuffled loss: L_C acts in 3/4 of
+            # the batches.
+            "keyframe",
+            {"contrastive_margin": "literal", "margin": 120.0},
+            [112.598269, 101.215538, 76.19753],
+            0.75,
+            [-1.351738, -0.76022, 0.152327, -1.491019]
+            + [-1.45703, -0.83272, -0.687711, 1.377503],
+        ),
+    ],
+)
+def test_fit_matches_values_recorded_before_the_speed_work(
+    mode: str, overrides: dict, history: list, active, z_last: list
+) -> None:
+    # Values recorded with the training code before it was made faster (autograd
+    # through nn.RNN, two decoder passes, per-tensor Adam): the faster code
+    # computes the same fit up to float rounding.
+    demos = progress_demos(6, seed=11, t_range=(20, 40))
+    cfg = ThesisModelConfig.for_mode(mode, epochs=12, seed=7, batch_size=2, **overrides)
+    m = ThesisModel(cfg).fit(demos)
+    np.testing.assert_allclose(m.history_[::4], history, rtol=1e-5)
+    assert m.contrastive_active_fraction_ == active
+    np.testing.assert_allclose(m.transform(demos[0][0])[-1], z_last, atol=1e-4)
 
 
 def test_training_reduces_loss_and_is_deterministic() -> None:

@@ -154,3 +154,46 @@ def test_runs_stored_before_the_hinge_option_count_as_literal():
         RlSettings(contrastive_margin="literal").goal_model().contrastive_margin
         == "literal"
     )
+
+
+def test_rl_on_stored_data_needs_the_pcae_that_made_its_features(tmp_path, monkeypatch):
+    from lfd_drake.data.format import Demonstration
+    from lfd_drake.data.store import DemoSet
+    from lfd_drake.experiments.reinforcement import check_same_pcae
+    from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity
+
+    T = 2
+    demo = Demonstration(
+        object="box1",
+        skill="open",
+        mode="keyframe",
+        label="positive",
+        teacher="careful",
+        teacher_seed=0,
+        demo_index=0,
+        final_opening=1.6,
+        max_opening=1.6,
+        object_displacement=0.0,
+        success=True,
+        label_agrees=True,
+        scenario_yaml="{}",
+        params={"pcae": PcaeIdentity("task")},
+        time=np.arange(T, dtype=float),
+        q=np.zeros((T, 9)),
+        X_WE=np.tile(np.eye(4), (T, 1, 1)),
+        X_WO=np.tile(np.eye(4), (T, 1, 1)),
+        action=np.tile([0.0, 0, 0, 1, 0, 0, 0], (T, 1)),
+        features=np.zeros((T, 128), np.float32),
+        no_observation=np.zeros(T, bool),
+    )
+    DemoSet.in_dir(tmp_path, "box1", "open", "keyframe").append(demo)
+    settings = RlSettings(mode="keyframe")
+    monkeypatch.delenv(PCAE_ENV, raising=False)
+    # The default (generic) PCAE would perceive: the task features are refused ...
+    with pytest.raises(
+        ValueError, match=r"PCAE 'task'.*'generic'.*LFD_DRAKE_PCAE=task"
+    ):
+        check_same_pcae(tmp_path, settings)
+    # ... and accepted when the rollouts perceive with the task weights too.
+    monkeypatch.setenv(PCAE_ENV, "task")
+    check_same_pcae(tmp_path, settings)

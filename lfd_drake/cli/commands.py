@@ -1,6 +1,6 @@
 """The parsers of the tool and data commands: ``render``, ``replay``, ``bench``,
-``pretrain-pcae``, ``record`` and ``dataset summary | verify | build | plot |
-features``.
+``pretrain-pcae``, ``teach``, ``record`` and ``dataset summary | verify | build |
+plot | features | lid-probe``.
 
 Each command is the function that adds its options, decorated with its name and
 handler (:func:`lfd_drake.cli.options.command`); its docstring is the command's
@@ -22,7 +22,7 @@ from lfd_drake.cli.options import (
     command,
     number,
 )
-from lfd_drake.experiments.settings import FEATURES, MODES, Execution
+from lfd_drake.experiments.settings import MODES, Execution
 from lfd_drake.tools.settings import BENCHMARKS, BenchSettings, RenderSettings
 
 __all__ = ["add_data_commands", "add_tool_commands", "opening"]
@@ -33,7 +33,7 @@ PRETRAIN = "lfd_drake.tools.pretrain"
 DATASET = "lfd_drake.cli.dataset_commands"
 #: Help of the ``--pcae`` options of the dataset commands.
 PCAE_HELP = (
-    "PCAE weights: a file, or task | generic (default: $LFD_DRAKE_PCAE, else task)"
+    "PCAE weights: a file, or task | generic (default: $LFD_DRAKE_PCAE, else generic)"
 )
 
 
@@ -91,10 +91,11 @@ def _pretrain(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/pcae")
     p.add_argument(
         "--corpus",
-        choices=("task", "generic"),
-        default="task",
-        help="task: box1/box2 views + primitives; generic: no task object, no lid "
-        "(pybullet meshes, needs the pretrain extra)",
+        choices=("generic", "task"),
+        default="generic",
+        help="generic (default, as the shipped default weights): no task object, no "
+        "lid (pybullet meshes, needs the pretrain extra); task: box1/box2 views + "
+        "primitives",
     )
     p.add_argument("--per-object", type=int, default=600, help="rendered clouds each")
     p.add_argument("--synthetic", type=int, default=800, help="primitive shapes")
@@ -116,9 +117,53 @@ def _pretrain(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=2)
 
 
+@command("teach", "lfd_drake.tools.teach:teach_main")
+def _teach(p: argparse.ArgumentParser) -> None:
+    """teach the Panda in the browser (Meshcat): record human demonstrations
+
+    Starts the station in real time with Meshcat and prints its URL: pose sliders
+    and keys move the end effector; the buttons Keyframe (keyframe mode), Start /
+    Stop (continuous mode), Save, Discard, Reset and Quit record demonstrations,
+    labelled by physics and appended to OUT's set files (teacher "human")."""
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario file (default diagrams/OBJECT.scenario.yaml)",
+    )
+    p.add_argument("--object", default=None, help="object (default the scenario's)")
+    p.add_argument("--skill", required=True, choices=("open", "close"))
+    p.add_argument("--mode", required=True, choices=MODES)
+    p.add_argument("--out", required=True, help="dataset directory")
+    p.add_argument("--teacher", required=True, metavar="NAME", help="your name")
+    p.add_argument(
+        "--rate",
+        type=number(float, positive=True),
+        default=10.0,
+        help="continuous rate [Hz]",
+    )
+    p.add_argument("--seed", type=number(int), default=0, help="object poses")
+    p.add_argument(
+        "--goal-model", metavar="DIR", default=None, help="live monitor verdict"
+    )
+    p.add_argument("--port", type=number(int), default=None, help="Meshcat port")
+    p.add_argument(
+        "--max-seconds",
+        type=number(float, positive=True),
+        default=None,
+        help="end after this many seconds (default: at Quit)",
+    )
+    p.add_argument(
+        "--max-saves",
+        type=number(int, min=1),
+        default=None,
+        help="end after this many saved demos (default: at Quit)",
+    )
+    _pcae(p)
+
+
 def add_tool_commands(sub: Any) -> None:
-    """``render``, ``replay``, ``bench``, ``pretrain-pcae``."""
-    add_commands(sub, (_render, _replay, _bench, _pretrain))
+    """``render``, ``replay``, ``bench``, ``pretrain-pcae``, ``teach``."""
+    add_commands(sub, (_render, _replay, _bench, _pretrain, _teach))
 
 
 # ------------------------------------------------------------ shared data options
@@ -211,8 +256,9 @@ def _features(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", metavar="DIR", help="dataset directory")
     p.add_argument(
         "--kinds",
-        default=",".join(FEATURES),
-        help="comma-separated of pcae, vfh, gasd, rgb (default all)",
+        default="pcae,vfh,gasd,rgb",
+        help="comma-separated of pcae, vfh, gasd, rgb (default these four), "
+        "pcae_generic, pcae_task (a named PCAE variant's features)",
     )
     p.add_argument("--object", default=None)
     p.add_argument("--skill", default=None)
@@ -228,9 +274,25 @@ def _features(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="no progress bar")
 
 
+@command("lid-probe", f"{DATASET}:lid_probe_main")
+def _lid_probe(p: argparse.ArgumentParser) -> None:
+    """how much of the lid angle PCA finds in each feature kind (PC1 share, R²)"""
+    p.add_argument("dir", metavar="DIR", help="dataset directory")
+    p.add_argument(
+        "--set", required=True, help="object_skill_mode, e.g. box1_open_continuous"
+    )
+    p.add_argument(
+        "--kinds",
+        default="pcae",
+        help="comma-separated feature kinds (dataset features)",
+    )
+    p.add_argument("--label", default="positive", choices=("positive", "near_miss"))
+    p.add_argument("--json", action="store_true", help="one JSON object")
+
+
 def add_data_commands(sub: Any) -> None:
     """``record`` and ``dataset summary | verify | build | plot | features``."""
     add_commands(sub, (_record,))
     p = sub.add_parser("dataset", help="inspect the demonstration dataset")
     dsub = p.add_subparsers(dest="dataset_command", required=True, metavar="COMMAND")
-    add_commands(dsub, (_summary, _verify, _build, _plot, _features))
+    add_commands(dsub, (_summary, _verify, _build, _plot, _features, _lid_probe))

@@ -208,6 +208,15 @@ def features_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def lid_probe_main(args: argparse.Namespace) -> int:
+    """``lfd-drake dataset lid-probe DIR --set S --kinds K[,K]``: a table or JSON."""
+    from lfd_drake.data.lid_probe import format_lid_probe, set_lid_probe
+
+    result = set_lid_probe(args.dir, args.set, args.kinds, label=args.label)
+    print(json.dumps(result, indent=2) if args.json else format_lid_probe(result))
+    return 0
+
+
 # ----------------------------------------------------------------------- Figure 6.3
 
 

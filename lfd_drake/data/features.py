@@ -9,7 +9,12 @@ side-car files described here:
 * ``vfh`` (308) and ``gasd`` (512) global descriptors of the segmented object cloud;
 * ``rgb`` (1280): ImageNet CNN features of the *unsegmented* colour image;
 * ``pcae`` (128): the PCAE features again, from the re-rendered cloud (a check of
-  the re-rendering against the stored ``features``).
+  the re-rendering against the stored ``features``);
+* ``pcae_generic``, ``pcae_task`` (128): the features of a named PCAE variant
+  (``generic``: pretrained on generic shapes only, the default; ``task``: on the task
+  objects), from the re-rendered cloud. Where the stored ``features`` were made by
+  that variant (:func:`stored_pcae_variant`), they are used as they are and no
+  side-car is needed.
 
 Side-car files, one per set, in ``DIR/features/`` (a sub-directory: the dataset
 loader reads only ``DIR/*.h5``)::
@@ -23,6 +28,7 @@ loader reads only ``DIR/*.h5``)::
             features_vfh    (T, 308) float32  (NaN where not observed)
             features_gasd   (T, 512) float32
             features_pcae   (T, 128) float32
+            features_pcae_generic, features_pcae_task (T, 128) float32
             features_rgb    (T, 1280) float32 (every frame)
 
 A side-car is written atomically (:func:`lfd_drake.fileio.atomic_open`, by
@@ -51,19 +57,30 @@ __all__ = [
     "FEATURES_DIR",
     "FEATURE_DIMS",
     "FEATURE_KINDS",
+    "PCAE_VARIANT_KINDS",
     "check_kinds",
     "features_path",
     "load_feature_kind",
     "read_sidecar",
     "source_crc",
+    "stored_pcae_variant",
     "write_sidecar",
 ]
 
 SCHEMA = "lfd_drake.features"
 SCHEMA_VERSION = 1
 #: Feature kinds and their sizes.
-FEATURE_DIMS = {"pcae": 128, "vfh": 308, "gasd": 512, "rgb": 1280}
+FEATURE_DIMS = {
+    "pcae": 128,
+    "vfh": 308,
+    "gasd": 512,
+    "rgb": 1280,
+    "pcae_generic": 128,
+    "pcae_task": 128,
+}
 FEATURE_KINDS = tuple(FEATURE_DIMS)
+#: The kinds that are the features of one named PCAE variant, by variant.
+PCAE_VARIANT_KINDS = {"pcae_generic": "generic", "pcae_task": "task"}
 #: Sub-directory of the dataset directory holding the side-cars.
 FEATURES_DIR = "features"
 
@@ -159,6 +176,17 @@ def write_sidecar(
 # --------------------------------------------------------------------------- loading
 
 
+def stored_pcae_variant(demo: Demonstration) -> str:
+    """The PCAE variant (``"generic"`` / ``"task"``, ``""`` for another weights file)
+    that made a demo's stored ``features``, from ``params["pcae"]`` (written by the
+    recorder). Demos recorded before the recorder stored it were made with the task
+    weights, the default until then."""
+    info = demo.params.get("pcae") if isinstance(demo.params, dict) else None
+    if not isinstance(info, dict):
+        return "task"
+    return str(info.get("variant", ""))
+
+
 def load_feature_kind(
     data_dir: str | os.PathLike[str],
     demo: Demonstration,
@@ -170,12 +198,14 @@ def load_feature_kind(
     actions need the perceived pose) and, for the cloud descriptors, in the
     re-rendered one; ``features`` are those frames'.
 
-    ``kind="pcae"`` returns the stored features. ``sidecar``: the set's
+    ``kind="pcae"`` returns the stored features, and so does ``pcae_generic`` /
+    ``pcae_task`` when the stored ones are that variant's. ``sidecar``: the set's
     :func:`read_sidecar` (read here if None). Raises ``ValueError`` naming the
     side-car file and demo group when they are missing or stale.
     """
     stored_valid = ~np.asarray(demo.no_observation, bool)
-    if kind == "pcae":
+    variant = PCAE_VARIANT_KINDS.get(kind)
+    if kind == "pcae" or (variant and variant == stored_pcae_variant(demo)):
         return np.asarray(demo.features)[stored_valid], stored_valid
     check_kinds([kind])
     path = features_path(data_dir, demo.set_key)

@@ -20,7 +20,20 @@ from lfd_drake.data.format import LABELS, DatasetFileError, report_problem
 from lfd_drake.data.load import iter_set_files
 from lfd_drake.data.store import check_demo, demo_groups, read_demo_meta
 
-__all__ = ["SetSummary", "format_summary_table", "summarize"]
+__all__ = ["HUMAN_TEACHER", "SetSummary", "format_summary_table", "summarize"]
+
+#: ``teacher`` of a demonstration given by a person (``lfd-drake teach``).
+HUMAN_TEACHER = "human"
+
+
+def _teacher_of(meta: dict[str, Any]) -> tuple[str, str | None]:
+    """The teacher to count and, for a human demo, the person's name."""
+    if meta["teacher"] != HUMAN_TEACHER:
+        return meta["teacher"], None
+    params = meta.get("params")
+    name = params.get("teacher_name") if isinstance(params, dict) else None
+    name = str(name) if name else "unnamed"
+    return f"{HUMAN_TEACHER}:{name}", name
 
 
 @dc.dataclass
@@ -31,13 +44,17 @@ class SetSummary:
         object, skill, mode: the set.
         file: its file name.
         n_positive, n_near_miss: demos by intended label.
-        n_teachers: distinct teacher names.
+        n_teachers: distinct teachers (each person of the human demos counts as
+            one: ``human:NAME``, the name from ``params["teacher_name"]``).
         frames_mean, frames_min, frames_max: frames per demo (T, all frames).
         no_observation_fraction: of all frames, those without an observation.
         near_miss_kinds: sorted distinct kinds among the near-misses.
         label_agreement: fraction of demos whose physics outcome matched their
             label (NaN for an empty set).
         n_errors: demos of this file that could not be read (not counted above).
+        n_human: demos given by a person (``teacher == "human"``, ``lfd-drake
+            teach``), counted in the positives / near-misses above too.
+        human_teachers: sorted names of those persons.
     """
 
     object: str
@@ -54,6 +71,8 @@ class SetSummary:
     near_miss_kinds: list[str]
     label_agreement: float
     n_errors: int = 0
+    n_human: int = 0
+    human_teachers: list[str] = dc.field(default_factory=list)
 
     @property
     def counts(self) -> str:
@@ -93,6 +112,7 @@ def summarize(
         kinds: set[str] = set()
         frames: list[int] = []
         agree: list[bool] = []
+        humans: list[str] = []
         n_nobs = 0
         n_err = 0
         try:
@@ -125,7 +145,10 @@ def summarize(
                 )
                 continue
             labels.append(meta["label"])
-            teachers.add(meta["teacher"])
+            teacher, person = _teacher_of(meta)
+            teachers.add(teacher)
+            if person is not None:
+                humans.append(person)
             if meta["label"] == "near_miss":
                 kinds.add(meta["near_miss_kind"])
             frames.append(T)
@@ -148,6 +171,8 @@ def summarize(
                 near_miss_kinds=sorted(kinds),
                 label_agreement=float(np.mean(agree)) if n else math.nan,
                 n_errors=n_err,
+                n_human=len(humans),
+                human_teachers=sorted(set(humans)),
             )
         )
     return rows
@@ -176,7 +201,8 @@ def format_summary_table(rows: Sequence[SetSummary]) -> str:
             r.object,
             r.skill,
             r.counts + (f" ({r.n_errors} unreadable)" if r.n_errors else ""),
-            str(r.n_teachers),
+            str(r.n_teachers)
+            + (f" (human: {', '.join(r.human_teachers)})" if r.n_human else ""),
             "-"
             if not r.n_demos
             else f"{r.frames_mean:.1f} ({r.frames_min}-{r.frames_max})",

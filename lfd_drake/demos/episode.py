@@ -238,7 +238,7 @@ class EpisodeRunner:
             samples = []
             for t in sorted(float(x) for x in sample_times if x <= t_end):
                 self.simulator.AdvanceTo(t)
-                samples.append(self._Sample(context, station_context))
+                samples.append(self.Sample(context, station_context))
             frames = {
                 k: np.asarray([f[k] for f in samples])
                 for k in (samples[0] if samples else {})
@@ -284,8 +284,10 @@ class EpisodeRunner:
             frames=frames,
         )
 
-    def _Sample(self, context, station_context) -> dict:
-        """One frame of what the robot knows (and the ground truth, separately)."""
+    def Sample(self, context, station_context) -> dict:
+        """One frame of what the robot knows (and the ground truth, separately), from
+        the diagram's ``context`` and the station's ``station_context``: the fields
+        of a recorded frame (:mod:`lfd_drake.data.format`)."""
         robot = self.scenario.robot.model_instance
         frame = {
             "time": context.get_time(),

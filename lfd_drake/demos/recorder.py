@@ -34,7 +34,7 @@ from lfd_drake.demos.styles import TEACHER_STYLES
 from lfd_drake.demos.teachers import RecordDemonstration, Teacher
 from lfd_drake.execution import Job, choose_backend, iter_jobs, worker_cache
 from lfd_drake.fileio import exclusive_lock
-from lfd_drake.perception.systems import PCAE_ENV, LoadPcae
+from lfd_drake.perception.systems import PCAE_ENV, LoadPcae, PcaeIdentity
 from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
@@ -178,6 +178,8 @@ def RecordOne(job: RecordJob) -> Demonstration:
         "rejected": list(demo.rejected),
         "true_X_WO": demo.X_WO.GetAsMatrix4().tolist(),
         "record_seconds": round(time.perf_counter() - t0, 2),
+        # Which PCAE weights made `features` (variant, file name, CRC-32).
+        "pcae": PcaeIdentity(job.pcae_path),
     }
     return Demonstration(
         object=job.object_name,

@@ -13,7 +13,10 @@ dataset), every seed and every method:
    demonstrations by a generator seeded with (seed, task)
    (:func:`~lfd_drake.learning.pipeline_settings.split_indices`); as many
    near-misses as there are test positives (all of them if the set has fewer) are
-   drawn, without replacement, from the set's near-misses. Near-misses
+   drawn, without replacement, from the set's near-misses of the standard mix:
+   those of a kind in ``settings.apart_kinds`` (default ``pushed_box``, a failure
+   the inputs cannot show) are left out of it and evaluated apart, the same for
+   every method (:mod:`lfd_drake.experiments.monitoring_kinds`). Near-misses
    are used **only for the final evaluation**, never for fitting or selection.
 2. The representation is fitted on the training demos: the feature sequences, and
    for "ours" the actions too. PCA and UMAP map to the same latent size (8).
@@ -32,7 +35,11 @@ dataset), every seed and every method:
    ``accuracy`` uses the normal threshold (training demos vs their reversed
    versions, thesis 3.3.2); ``optimal_accuracy`` the best threshold for this test
    set (thesis 6.1). Both include the terminal-state check, so
-   ``optimal_accuracy >= accuracy`` always holds.
+   ``optimal_accuracy >= accuracy`` always holds. Both are on the test positives
+   and the drawn near-misses only; ``per_kind`` breaks them down by kind (counts
+   judged correctly under each threshold; the optimal threshold is chosen on this
+   standard mix alone) and ``apart`` scores every near-miss of an apart kind with
+   the same model and thresholds.
 
 With ``ablation`` the ablation variants of thesis 6.3 run as extra methods named
 ``ours:<variant>`` (a key of :data:`~lfd_drake.learning.representation.ABLATIONS`);
@@ -56,7 +63,12 @@ Outputs under ``OUT``:
   of the normal- and optimal-threshold accuracies; per method and mode the Table
   6.1 averages (mean over tasks of the per-task means; std over seeds of the
   per-seed average over tasks).
-* ``table.txt``: Table 6.1 and the per-task table (also printed by the CLI).
+  Also per task and method the per-kind counts and fractions pooled over seeds
+  (``per_kind``, ``apart``) and ``apart``: the apart kinds per method, mode and
+  skill.
+* ``table.txt``: Table 6.1, the per-task table and the per-kind tables (also
+  printed by the CLI); ``per_kind.csv`` / ``per_kind.md``: one row per task,
+  method and near-miss kind.
 * ``fig6_1_normal.png``, ``fig6_2_optimal.png``: per-task bars with std error bars;
   ``fig6_4_ablation.png`` with ``ablation``; ``fig6_5_latent.png`` with
   ``plot_latent``.
@@ -87,6 +99,11 @@ from lfd_drake.experiments.common import (
     parse_lines,
     resolve_seeds,
 )
+from lfd_drake.experiments.monitoring_kinds import (
+    kind_verdicts,
+    partition_near_misses,
+    write_kind_tables,
+)
 from lfd_drake.experiments.monitoring_report import (
     format_tables,
     plot_ablation,
@@ -98,7 +115,7 @@ from lfd_drake.experiments.runner import RESULTS_FILE, Resumable, run_resumable
 from lfd_drake.experiments.settings import (
     MonitoringRun,
     MonitoringSettings,
-    upgrade_stored_settings,
+    upgrade_monitoring_settings,
 )
 from lfd_drake.experiments.tasks import TaskData, load_tasks
 from lfd_drake.fileio import atomic_write_text
@@ -187,13 +204,18 @@ def run_job(
 def _run_job(
     spec: JobSpec, task: TaskData, settings: MonitoringSettings
 ) -> dict[str, Any]:
-    split = split_indices(
-        len(task.positives), len(task.near_misses), spec.seed, spec.task
+    # The near-misses are drawn from the standard mix (the apart kinds left out);
+    # with no apart kinds that is every near-miss, the draw of old records.
+    standard, apart = partition_near_misses(
+        task.near_miss_kinds, settings.apart_kinds, task.skill
     )
+    split = split_indices(len(task.positives), len(standard), spec.seed, spec.task)
+    drawn = [standard[i] for i in split["near_miss"]]
     train = [task.positives[i] for i in split["train"]]
     val = [task.positives[i] for i in split["val"]]
     test = [task.positives[i] for i in split["test"]]
-    nm = [task.near_misses[i] for i in split["near_miss"]]
+    nm = [task.near_misses[i] for i in drawn]
+    nm_kinds = [task.near_miss_kinds[i] for i in drawn]
     model_seed = derived_seed(spec.seed, spec.task, 2)
     hmm_seed = derived_seed(spec.seed, spec.task, 3)
 
@@ -202,6 +224,15 @@ def _run_job(
 
     return {
         **evaluate_on_test(rep, hmm, test, nm),
+        **kind_verdicts(
+            rep,
+            hmm,
+            test,
+            nm,
+            nm_kinds,
+            [task.near_misses[i] for i in apart],
+            [task.near_miss_kinds[i] for i in apart],
+        ),
         "val_accuracy": reversal_accuracy(hmm, rep.transform_demos(val)),
         "threshold_train_accuracy": float(hmm.threshold_accuracy_),
         "n_terminal_states": len(hmm.terminal_states_),
@@ -221,7 +252,9 @@ def _run_job(
         "train_ids": [task.positive_ids[i] for i in split["train"]],
         "val_ids": [task.positive_ids[i] for i in split["val"]],
         "test_ids": [task.positive_ids[i] for i in split["test"]],
-        "near_miss_ids": [task.near_miss_ids[i] for i in split["near_miss"]],
+        "near_miss_ids": [task.near_miss_ids[i] for i in drawn],
+        "near_miss_kinds": nm_kinds,
+        "apart_ids": [task.near_miss_ids[i] for i in apart],
         "model_seed": model_seed,
         "hmm_seed": hmm_seed,
         "error": None,
@@ -264,7 +297,7 @@ def _resumable(
     def reusable(r: dict[str, Any]) -> bool:
         fp = tasks[r["task"]].fingerprint
         # Records older than a settings field were computed with its legacy value.
-        stored = upgrade_stored_settings(r.get("settings"))
+        stored = upgrade_monitoring_settings(r.get("settings"))
         if stored != settings_dict or r.get("data_fingerprint") != fp:
             what = "data" if stored == settings_dict else "settings"
             differ = ""
@@ -409,11 +442,13 @@ def run_monitoring(
             seed_list,
         )
         summary["settings"] = json_safe(settings.to_dict())
+        summary["apart_kinds"] = list(settings.apart_kinds)
         summary["data_dir"] = str(run.data)
         summary["features"] = run.features
         summary["files"] = {
             "results": RESULTS_FILE,
             "table": TABLE_FILE,
+            **write_kind_tables(summary, out_dir),
             **_write_figures(summary, tasks, settings, run, method_list, seed_list),
         }
         summary["run"] = {

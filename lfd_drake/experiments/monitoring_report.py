@@ -23,6 +23,11 @@ from lfd_drake.experiments.common import (
     save_figure,
     text_grid,
 )
+from lfd_drake.experiments.monitoring_kinds import (
+    apart_summary,
+    format_kind_tables,
+    pool_kinds,
+)
 from lfd_drake.experiments.settings import MODES, MonitoringSettings
 from lfd_drake.experiments.tasks import TaskData
 from lfd_drake.learning.pipeline import (
@@ -71,12 +76,16 @@ def summarize_results(
     "positive_accuracy", "near_miss_accuracy", the :data:`VERDICT_FIELDS`,
     "train_seconds", "seconds", "n_states", "contrastive_active_fraction"}`` (the
     last ones: means over seeds; ``None`` where no record has the field, e.g.
-    records stored before it existed) and ``table_6_1[method][mode] = {"normal":
+    records stored before it existed), ``per_kind`` / ``apart`` (per near-miss
+    kind, pooled over seeds: :func:`~lfd_drake.experiments.monitoring_kinds.pool_kinds`)
+    and ``table_6_1[method][mode] = {"normal":
     {mean, std, n_tasks, n_seeds}, "optimal": {...}, "contrastive_active": ...}``:
     the mean over the mode's tasks of the per-task means, and the std over seeds of
     the per-seed average over the tasks that seed has results for;
     ``contrastive_active`` is the mean over the mode's tasks of the fraction of
     ours' training batches with L_C > 0 (``None`` where no task has one).
+    ``apart``: the apart near-miss kinds per method, mode, skill and kind
+    (:func:`~lfd_drake.experiments.monitoring_kinds.apart_summary`).
     """
     task_names = [t["task"] for t in tasks]
     mode_of = {t["task"]: t["mode"] for t in tasks}
@@ -111,6 +120,8 @@ def summarize_results(
                 "contrastive_active_fraction",
             ):
                 entry[f] = mean_std([r.get(f) for r in rs])["mean"]
+            entry["per_kind"] = pool_kinds(rs, "per_kind")
+            entry["apart"] = pool_kinds(rs, "apart")
             per_task[t][m] = entry
 
     table: dict[str, dict[str, Any]] = {}
@@ -149,6 +160,7 @@ def summarize_results(
         "tasks": list(tasks),
         "per_task": per_task,
         "table_6_1": table,
+        "apart": apart_summary(per_task, tasks, methods),
     }
 
 
@@ -214,6 +226,7 @@ def format_tables(summary: dict[str, Any]) -> str:
                 ]
             )
     out += text_grid(rows, 1)
+    out += format_kind_tables(summary)
     return "\n".join(out) + "\n"
 
 

@@ -50,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from lfd_drake.data.features import stored_pcae_variant
+from lfd_drake.data.load import load_dataset
 from lfd_drake.demos.recorder import MakeJobs, RecordSet
 from lfd_drake.execution import Job, JobResult
 from lfd_drake.experiments.common import out_lock
@@ -63,7 +65,9 @@ from lfd_drake.experiments.runner import Resumable, run_resumable
 from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_stored_settings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
+from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
+from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity
 from lfd_drake.rl import (
     FitActionModel,
     ImperfectTeacherStyle,
@@ -117,6 +121,32 @@ def rollout_scenario(settings: RlSettings) -> Scenario:
 # --------------------------------------------------------------------------- data
 
 
+def check_same_pcae(data: str | Path, settings: RlSettings) -> None:
+    """Raises a one-line ``ValueError`` naming ``data`` when the task's stored
+    features come from other PCAE weights than the ones the rollouts perceive with
+    (``$LFD_DRAKE_PCAE``, else the default): the goal model would judge features of
+    another encoder."""
+    now = PcaeIdentity()
+    demos = load_dataset(
+        data, settings.object, settings.skill, settings.mode, clouds=False
+    )
+    for d in demos:
+        info = d.params.get("pcae") if isinstance(d.params, dict) else None
+        same = (
+            info.get("crc32") == now["crc32"]
+            if isinstance(info, dict)
+            else stored_pcae_variant(d) == now["variant"]
+        )
+        if not same:
+            was = stored_pcae_variant(d) or (info or {}).get("file", "?")
+            perceive = now["variant"] or now["file"]
+            raise ValueError(
+                f"{data}: the {settings.task} demos' features come from the PCAE "
+                f"{was!r}, the rollouts would perceive with {perceive!r}; "
+                f"set {PCAE_ENV}={was} or re-record the set"
+            )
+
+
 def prepare_demos(
     out: str | Path,
     settings: RlSettings,
@@ -159,6 +189,7 @@ def prepare_demos(
         )
         if rec["failed"]:
             raise RuntimeError(f"recording failed: {rec['failed']}")
+    check_same_pcae(data, settings)
     (task,) = load_tasks(data, sets=[settings.task])
     positives = task.positives
     if data == out / "demos":
@@ -224,6 +255,18 @@ def run_one(
         contrastive_margin=settings.contrastive_margin,
     )
     train_seconds = time.perf_counter() - t0
+    # The goal model on disk, for `lfd-drake teach --goal-model OUT/goal_model`.
+    SaveGoalModel(
+        Path(out) / "goal_model",
+        rep,
+        hmm,
+        object=settings.object,
+        skill=settings.skill,
+        mode=settings.mode,
+        method=method,
+        seed=int(seed),
+        pcae=PcaeIdentity(),
+    )
     action_model = FitActionModel(
         list(imperfect), settings.mode, settings.skill, n_bases=settings.n_bases
     )

@@ -34,12 +34,14 @@ from lfd_drake.learning.pipeline_settings import (
 from lfd_drake.resources import diagrams_dir
 
 __all__ = [
+    "APART_KINDS",
     "DOMAIN_FEATURES",
     "DOMAIN_HMMS",
     "DOMAIN_VERSION",
     "FEATURES",
     "LEGACY_SETTINGS",
     "MODES",
+    "MONITORING_LEGACY_SETTINGS",
     "MonitoringRun",
     "MonitoringSettings",
     "OBJECT_HMMS",
@@ -49,13 +51,17 @@ __all__ = [
     "ScenarioRun",
     "TransferRun",
     "TransferSettings",
+    "parse_kinds",
+    "upgrade_monitoring_settings",
     "upgrade_stored_settings",
 ]
 
 #: Demonstration modes (the columns of Table 6.1).
 MODES: tuple[str, ...] = ("keyframe", "continuous")
 #: Perceptual features an experiment can learn from (thesis 6.2).
-FEATURES: tuple[str, ...] = ("pcae", "vfh", "gasd", "rgb")
+#: ``pcae`` is the stored features (the PCAE that recorded them, by default the
+#: generic one); ``pcae_generic`` / ``pcae_task`` name a PCAE variant's.
+FEATURES: tuple[str, ...] = ("pcae", "vfh", "gasd", "rgb", "pcae_generic", "pcae_task")
 #: Features of the transfer experiments' source domain (and of the skill / object
 #: settings).
 SOURCE_FEATURES = "pcae"
@@ -68,6 +74,18 @@ MONITORING_RECORD_VERSION = 1
 #: field existed lack, with the value those records were computed with:
 #: ``contrastive_margin`` (the literal 0.01 of eq. 4.2, the only hinge then).
 LEGACY_SETTINGS: dict[str, Any] = {"contrastive_margin": "literal"}
+#: The monitoring records' own :data:`LEGACY_SETTINGS`: ``apart_kinds`` (records
+#: stored before it existed evaluated every near-miss kind in the standard mix).
+MONITORING_LEGACY_SETTINGS: dict[str, Any] = {"apart_kinds": []}
+#: Near-miss kinds whose failure the object-centric inputs cannot show (the
+#: monitoring experiment's default ``apart_kinds``; ``skill/kind`` or ``kind``):
+#: each ends with the articulated part where a success leaves it and fails only
+#: because the object's base moved, which neither the PCAE features of the
+#: segmented object cloud nor the actions in the perceived object frame show.
+#: ``close/pushed_box`` (lid shut, box slid); the drawer's ``dragged`` (open, the
+#: cabinet dragged) and ``shoved`` (shut, the cabinet shoved). ``open/pushed_box``
+#: stays in the mix: its lid only lifts a little, which the inputs show.
+APART_KINDS: tuple[str, ...] = ("close/pushed_box", "dragged", "shoved")
 #: Version of the transfer record layout in results.jsonl.
 TRANSFER_RECORD_VERSION = 1
 #: Goal HMMs of the domain arm: the source HMM unchanged, or one refit on the
@@ -103,22 +121,66 @@ def upgrade_stored_settings(stored: Any) -> Any:
     return {**LEGACY_SETTINGS, **stored}
 
 
+def upgrade_monitoring_settings(stored: Any) -> Any:
+    """A monitoring record's stored settings as today's
+    :meth:`MonitoringSettings.to_dict` writes them (:func:`upgrade_stored_settings`
+    and the :data:`MONITORING_LEGACY_SETTINGS`)."""
+    stored = upgrade_stored_settings(stored)
+    if not isinstance(stored, dict):
+        return stored
+    return {**MONITORING_LEGACY_SETTINGS, **stored}
+
+
+def parse_kinds(text: str) -> tuple[str, ...]:
+    """``"a, b"`` -> ``("a", "b")``; ``""`` -> ``()`` (``--apart-kinds``)."""
+    kinds = tuple(k.strip() for k in str(text).split(",") if k.strip())
+    if len(set(kinds)) != len(kinds):
+        raise ValueError(f"a near-miss kind is given twice in {text!r}")
+    return kinds
+
+
 # --------------------------------------------------------------------------- settings
 
 
 @dc.dataclass(frozen=True)
 class MonitoringSettings(GoalModelSettings):
     """Settings every monitoring result depends on (stored with each record; a
-    re-run reuses a record only if they match): the goal-model training options
-    and ``only_agreeing``."""
+    re-run reuses a record only if they match): the goal-model training options,
+    ``only_agreeing`` and ``apart_kinds``."""
 
     #: Drop demos whose physics outcome disagreed with their label.
     only_agreeing: bool = _opt(
         False, "drop demos whose physics outcome disagreed with their label"
     )
+    #: Near-miss kinds taken out of the standard near-miss mix and evaluated apart
+    #: (the same for every method; docs/experiments/monitoring.md, "Near-miss kinds
+    #: the inputs cannot show"): the headline accuracies leave them out, their
+    #: demos are scored with the same fitted model and thresholds and reported
+    #: apart. ``()``: every kind in the mix (records stored before the option
+    #: existed).
+    apart_kinds: tuple[str, ...] = _opt(
+        APART_KINDS,
+        "comma-separated near-miss kinds the inputs cannot show: left out of the "
+        "headline near-miss mix and reported apart ('' : every kind in the mix)",
+        parse=parse_kinds,
+        metavar="KIND,...",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        kinds = self.apart_kinds
+        if isinstance(kinds, str):
+            kinds = parse_kinds(kinds)
+        kinds = tuple(kinds)
+        if not all(isinstance(k, str) and k for k in kinds):
+            raise ValueError(f"apart_kinds must be kind names, got {kinds!r}")
+        if len(set(kinds)) != len(kinds):
+            raise ValueError(f"apart_kinds has a kind twice: {kinds!r}")
+        object.__setattr__(self, "apart_kinds", kinds)
 
     def to_dict(self) -> dict[str, Any]:
         d = dc.asdict(self)
+        d["apart_kinds"] = list(self.apart_kinds)
         d["split"] = list(SPLIT_FRACTIONS)
         d["record_version"] = MONITORING_RECORD_VERSION
         return d
@@ -131,6 +193,10 @@ class TransferSettings(MonitoringSettings):
     epochs, validation period, latent size, HMM restarts, ...) and the transfer
     arms'."""
 
+    #: The monitoring default, but not a transfer option nor in :meth:`to_dict`:
+    #: the transfer arms do not read it and evaluate every near-miss kind, as
+    #: before the monitoring option existed.
+    apart_kinds: tuple[str, ...] = APART_KINDS
     #: Fine-tuning learning rate factor of skill transfer (thesis 8.1: 0.2,
     #: ``lfd_drake.learning.transfer.FINE_TUNE_LR_SCALE``).
     lr_scale: float = _opt(
@@ -193,6 +259,7 @@ class TransferSettings(MonitoringSettings):
 
     def to_dict(self) -> dict[str, Any]:
         d = {**self.monitoring().to_dict(), "lr_scale": self.lr_scale}
+        del d["apart_kinds"]
         d["record_version"] = TRANSFER_RECORD_VERSION
         return d
 
@@ -370,8 +437,9 @@ class MonitoringRun(Execution):
     ablation: bool = _opt(False, "add the ablation variants of ours")
     features: str = _opt(
         "pcae",
-        "perceptual features (thesis 6.2); vfh / gasd / rgb need `lfd-drake dataset "
-        "features DIR` first",
+        "perceptual features (thesis 6.2); vfh / gasd / rgb / pcae_task / "
+        "pcae_generic need `lfd-drake dataset features DIR` first (not the variant "
+        "that recorded the dataset)",
         choices=FEATURES,
     )
     force: bool = _opt(False, "recompute finished (task, method, seed)")

@@ -17,9 +17,11 @@ import numpy as np
 
 from lfd_drake.data.features import (
     FEATURE_KINDS,
+    PCAE_VARIANT_KINDS,
     features_path,
     load_feature_kind,
     read_sidecar,
+    stored_pcae_variant,
 )
 from lfd_drake.data.format import DatasetFileError
 from lfd_drake.data.load import load_dataset
@@ -32,9 +34,10 @@ class TaskData:
     """The demonstrations of one task (an object-skill-mode set).
 
     ``positives`` / ``near_misses`` are ``(features (T, F), actions (T, 7))`` pairs
-    with the no-observation frames removed; ``*_ids`` their ``demo_index``es.
-    ``fingerprint`` is a hash of all of it (results computed on other data are not
-    reused).
+    with the no-observation frames removed; ``*_ids`` their ``demo_index``es;
+    ``near_miss_kinds`` how each near-miss fails (its ``near_miss_kind``).
+    ``fingerprint`` is a hash of the demos and their ids (results computed on other
+    data are not reused; the kinds, labels of the same demos, are not in it).
     """
 
     object: str
@@ -45,6 +48,16 @@ class TaskData:
     near_misses: list[tuple[np.ndarray, np.ndarray]]
     near_miss_ids: list[int]
     fingerprint: str = ""
+    near_miss_kinds: list[str] = dc.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.near_miss_kinds:
+            self.near_miss_kinds = [""] * len(self.near_misses)
+        if len(self.near_miss_kinds) != len(self.near_misses):
+            raise ValueError(
+                f"{len(self.near_miss_kinds)} near-miss kinds for "
+                f"{len(self.near_misses)} near-misses"
+            )
 
     @property
     def name(self) -> str:
@@ -59,6 +72,10 @@ class TaskData:
             "mode": self.mode,
             "n_positive": len(self.positives),
             "n_near_miss": len(self.near_misses),
+            "near_miss_kinds": {
+                k: self.near_miss_kinds.count(k)
+                for k in sorted(set(self.near_miss_kinds))
+            },
         }
 
 
@@ -114,7 +131,9 @@ def load_tasks(
     grouped: dict[tuple[str, str, str], dict[str, list[Any]]] = {}
     dropped = 0
     for d in demos:
-        if features == "pcae":
+        if features == "pcae" or (
+            PCAE_VARIANT_KINDS.get(features) == stored_pcae_variant(d)
+        ):  # the stored features
             x, valid = d.features_valid(), ~np.asarray(d.no_observation, bool)
         else:
             name = "_".join(d.set_key)
@@ -137,7 +156,8 @@ def load_tasks(
                 data_dir, d, features, sidecars[d.set_key]["recs"]
             )
         g = grouped.setdefault(
-            d.set_key, {"pos": [], "pos_ids": [], "nm": [], "nm_ids": []}
+            d.set_key,
+            {"pos": [], "pos_ids": [], "nm": [], "nm_ids": [], "nm_kinds": []},
         )
         if int(valid.sum()) < min_frames or (only_agreeing and not d.label_agrees):
             dropped += 1
@@ -149,6 +169,7 @@ def load_tasks(
         else:
             g["nm"].append(pair)
             g["nm_ids"].append(int(d.demo_index))
+            g["nm_kinds"].append(str(d.near_miss_kind))
     tasks = [
         TaskData(
             object=k[0],
@@ -159,6 +180,7 @@ def load_tasks(
             near_misses=g["nm"],
             near_miss_ids=g["nm_ids"],
             fingerprint=data_fingerprint(g["pos"], g["pos_ids"], g["nm"], g["nm_ids"]),
+            near_miss_kinds=g["nm_kinds"],
         )
         for k, g in grouped.items()
     ]

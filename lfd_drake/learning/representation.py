@@ -167,8 +167,14 @@ class ThesisModel:
         reduced rate.
         """
         net = self._check_fitted()
+        # ``fused``: Adam's update of all parameters in one kernel (the same
+        # arithmetic up to float rounding; several times faster than the default
+        # per-tensor loop on these small networks).
         return torch.optim.Adam(
-            net.parameters(), lr=self.config.lr, weight_decay=self.config.weight_decay
+            net.parameters(),
+            lr=self.config.lr,
+            weight_decay=self.config.weight_decay,
+            fused=True,
         )
 
     def fit(

@@ -90,6 +90,7 @@ __all__ = [
     "as_demo_arrays",
     "as_feature_frames",
     "demo_features",
+    "elman_rnn",
     "keep_best_state",
     "pad_demos",
     "shuffle_batch",
@@ -431,6 +432,95 @@ class Decoder(_TwoLayerMlp):
     ``Decoder(latent_dim, hidden, output_dim)``."""
 
 
+class _ElmanTanh(torch.autograd.Function):
+    """``nn.RNN``'s single-layer tanh recurrence with a hand-written backward.
+
+    The forward computes the input projection of all frames at once, then
+    ``h_t = tanh(pre_t + W_hh h_{t-1})`` with ``pre_t = W_ih x_t + b_ih + b_hh``
+    (two in-place tensor operations a step); the backward is backpropagation
+    through time in two tensor operations a step, the parameter and input
+    gradients as one matrix product each after the loop. Autograd through
+    ``nn.RNN`` on the CPU records several nodes per frame instead, and their
+    overhead dominated training on continuous demos (~100 frames). Tensors are
+    time-major (K, n, .).
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any,
+        inp: torch.Tensor,
+        h0: torch.Tensor,
+        w_ih: torch.Tensor,
+        w_hh: torch.Tensor,
+        b_ih: torch.Tensor,
+        b_hh: torch.Tensor,
+    ) -> torch.Tensor:
+        # Both biases and the input term of every step at once; then one fused
+        # multiply-add and one tanh a step, in place: ``out`` holds h_1 .. h_K.
+        out = nn.functional.linear(inp, w_ih, b_ih).add_(b_hh)
+        h = h0
+        w_hh_t = w_hh.t()
+        for out_t in out.unbind(0):
+            h = out_t.addmm_(h, w_hh_t).tanh_()
+        ctx.save_for_backward(inp, h0, w_ih, w_hh, out)
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        inp, h0, w_ih, w_hh, out = ctx.saved_tensors
+        dtanh = (1.0 - out * out).unbind(0)
+        # dpre_t = (dL/dh_t + dpre_{t+1} W_hh) * tanh'(t), in place over a copy
+        # of dL/dh (time-major, contiguous).
+        dpre = grad_out.clone(memory_format=torch.contiguous_format)
+        steps = dpre.unbind(0)
+        last = len(steps) - 1
+        steps[last].mul_(dtanh[last])
+        for t in range(last, 0, -1):
+            steps[t - 1].addmm_(steps[t], w_hh).mul_(dtanh[t - 1])
+        hidden = out.shape[-1]
+        flat = dpre.reshape(-1, hidden)
+        need = ctx.needs_input_grad
+        d_inp = dpre @ w_ih if need[0] else None
+        d_h0 = steps[0] @ w_hh if need[1] else None
+        d_w_ih = flat.t() @ inp.reshape(-1, inp.shape[-1]) if need[2] else None
+        d_w_hh = None
+        if need[3]:
+            h_prev = torch.cat([h0[None], out[:-1]], dim=0).reshape(-1, hidden)
+            d_w_hh = flat.t() @ h_prev
+        d_b = flat.sum(0) if need[4] or need[5] else None
+        d_b2 = d_b.clone() if d_b is not None else None  # one tensor per .grad
+        return d_inp, d_h0, d_w_ih, d_w_hh, d_b, d_b2
+
+
+def elman_rnn(
+    rnn: nn.RNN, inp: torch.Tensor, h0: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``rnn(inp, h0)`` of a single-layer, unidirectional, batch-first tanh
+    ``nn.RNN`` with biases; the same values (up to float rounding) and
+    gradients, computed with :class:`_ElmanTanh` when a gradient is needed
+    (``rnn`` itself otherwise). ``inp`` (n, K, I) -> (out (n, K, H), h (1, n, H))."""
+    if not (
+        rnn.num_layers == 1
+        and not rnn.bidirectional
+        and rnn.batch_first
+        and rnn.bias
+        and rnn.nonlinearity == "tanh"
+        and rnn.proj_size == 0
+    ):
+        raise ValueError("elman_rnn needs a 1-layer batch-first tanh nn.RNN")
+    params = (rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0)
+    needs_grad = torch.is_grad_enabled() and (
+        inp.requires_grad or any(p.requires_grad for p in params)
+    )
+    if not needs_grad or inp.shape[1] == 0:
+        return rnn(inp, h0)
+    start = inp.new_zeros((inp.shape[0], rnn.hidden_size)) if h0 is None else h0[0]
+    out = _ElmanTanh.apply(inp.transpose(0, 1), start, *params)
+    # Batch-first view of the time-major result: the strides nn.RNN returns.
+    return out.transpose(0, 1), out[-1:]
+
+
 class NextStatePredictor(nn.Module):
     """M_N: single-layer Elman RNN (tanh) + dropout + linear output layer.
 
@@ -465,7 +555,7 @@ class NextStatePredictor(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``z`` (n, K, L), ``a_now`` / ``a_next`` (n, K, A) -> (z_hat (n, K, L), h)."""
         inp = torch.cat([z, a_now, a_next], dim=-1) if self.use_action else z
-        out, h = self.rnn(inp, h0)
+        out, h = elman_rnn(self.rnn, inp, h0)
         return self.out(self.dropout(out)), h
 
 
@@ -520,6 +610,12 @@ def _as_batch(batch: PaddedBatch | Sequence[Any]) -> PaddedBatch:
     return batch if isinstance(batch, PaddedBatch) else pad_demos(batch)
 
 
+def _squared_errors(target: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+    """``||target - pred||^2`` over the last dimension."""
+    diff = target - pred
+    return (diff * diff).sum(-1)
+
+
 def total_loss_terms(
     model: ThesisNetwork | HasNetwork,
     batch: PaddedBatch | Sequence[Any],
@@ -540,16 +636,25 @@ def total_loss_terms(
         # pair_mask[i, t] = 1 where frames t and t+1 (0-based) both exist, i.e. for
         # t = 0 .. k_i - 2, the thesis's t = 1 .. k - 1.
         pair_mask = b.mask[:, 1:].to(z.dtype)
+        # A term's sum over demos and pairs of MSEs, / n: the squared errors summed
+        # over the vector's components, weighted with pair_mask / (n * width).
+        z_weight = pair_mask / (n * z.shape[-1])
+        x_weight = pair_mask / (n * b.x.shape[-1])
+        z_now = z[:, :-1]
         if net.nsp is not None:
-            z_hat, _ = net.nsp(z[:, :-1], b.a[:, :-1], b.a[:, 1:])
+            z_hat, _ = net.nsp(z_now, b.a[:, :-1], b.a[:, 1:])
             target = z[:, 1:].detach() if config.detach_l1_target else z[:, 1:]
-            l1 = (((target - z_hat) ** 2).mean(-1) * pair_mask).sum() / n
+            l1 = (_squared_errors(target, z_hat) * z_weight).sum()
             if net.decoder is not None:
-                x_hat_next = net.decoder(z_hat)
-                l2 = (((b.x[:, 1:] - x_hat_next) ** 2).mean(-1) * pair_mask).sum() / n
-        if net.decoder is not None:
-            x_rec = net.decoder(z[:, :-1])
-            l3 = (((b.x[:, :-1] - x_rec) ** 2).mean(-1) * pair_mask).sum() / n
+                # M_D of z_hat_{t+1} (L2) and of z_t (L3) in one pass: the two
+                # halves of one batch, the same sums as two calls.
+                x_hat = net.decoder(torch.cat([z_hat, z_now], dim=0))
+                x_target = torch.cat([b.x[:, 1:], b.x[:, :-1]], dim=0)
+                err = _squared_errors(x_target, x_hat).view(2, n, -1)
+                l2, l3 = (err * x_weight).sum(dim=(1, 2)).unbind(0)
+        elif net.decoder is not None:
+            x_rec = net.decoder(z_now)
+            l3 = (_squared_errors(b.x[:, :-1], x_rec) * x_weight).sum()
     if net.nsp is None:
         total = config.gamma * l3
     elif net.decoder is None:

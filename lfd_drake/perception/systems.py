@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import os
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -59,13 +60,18 @@ from lfd_drake.resources import weights_file
 from lfd_drake.sim.scripted import GeometryOf
 from lfd_drake.sim.station import GetPlant
 
-#: The PCAE encoder shipped with the package (see ``lfd-drake pretrain-pcae``).
-DEFAULT_PCAE_WEIGHTS = weights_file("pcae_encoder.npz")
-#: The shipped PCAE variants by name (``LoadPcae("generic")``, ``--pcae generic``).
+#: The shipped PCAE variants by name (``LoadPcae("task")``, ``--pcae task``):
+#: ``generic`` was pretrained on generic shapes only (none of the task objects, no
+#: hinged lids: the thesis's skill-agnostic setting), ``task`` on the task objects'
+#: clouds. See ``lfd-drake pretrain-pcae``.
 PCAE_VARIANTS = {
-    "task": DEFAULT_PCAE_WEIGHTS,
     "generic": weights_file("pcae_generic.npz"),
+    "task": weights_file("pcae_task.npz"),
 }
+#: The variant every command uses without ``--pcae`` or ``LFD_DRAKE_PCAE``.
+DEFAULT_PCAE_VARIANT = "generic"
+#: Its weights file.
+DEFAULT_PCAE_WEIGHTS = PCAE_VARIANTS[DEFAULT_PCAE_VARIANT]
 #: Environment variable naming the PCAE weights (a file or a variant name) that
 #: :func:`LoadPcae` uses when given no path: every command without ``--pcae``.
 PCAE_ENV = "LFD_DRAKE_PCAE"
@@ -565,14 +571,37 @@ class PointCloudEncoder(LeafSystem):
         output.SetFromVector(self.encode(points, self._object_input.Eval(context)))
 
 
+def PcaeWeightsPath(path: str | Path | None = None) -> Path:
+    """The weights file that ``path`` names: a file, a variant name of
+    :data:`PCAE_VARIANTS`, or None for ``$LFD_DRAKE_PCAE`` (:data:`PCAE_ENV`), else
+    the default variant (:data:`DEFAULT_PCAE_VARIANT`, ``generic``)."""
+    if path is None:
+        path = os.environ.get(PCAE_ENV) or None
+    if isinstance(path, str) and path in PCAE_VARIANTS:
+        path = PCAE_VARIANTS[path]
+    return Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS
+
+
+def PcaeIdentity(path: str | Path | None = None) -> dict[str, object]:
+    """What a dataset records about the PCAE weights that made its features: the
+    variant name (``generic`` / ``task``, or ``""`` for another file), the file name
+    and its CRC-32."""
+    file = PcaeWeightsPath(path)
+    variant = next(
+        (n for n, f in PCAE_VARIANTS.items() if f.resolve() == file.resolve()), ""
+    )
+    crc = zlib.crc32(file.read_bytes()) if file.exists() else 0
+    return {"variant": variant, "file": file.name, "crc32": int(crc)}
+
+
 def LoadPcae(path: str | Path | None = None):
     """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake).
 
     ``path`` is a weights file or the name of a shipped variant
-    (:data:`PCAE_VARIANTS`): ``"task"`` (the default; pretrained on the task objects'
-    clouds) or ``"generic"`` (pretrained on generic shapes only). Without ``path``,
-    the environment variable ``LFD_DRAKE_PCAE`` (:data:`PCAE_ENV`), if set, names
-    one of those.
+    (:data:`PCAE_VARIANTS`): ``"generic"`` (the default; pretrained on generic
+    shapes only, the thesis's skill-agnostic PCAE) or ``"task"`` (pretrained on the
+    task objects' clouds). Without ``path``, the environment variable
+    ``LFD_DRAKE_PCAE`` (:data:`PCAE_ENV`), if set, names one of those.
 
     Raises:
         FileNotFoundError: no such weights file.
@@ -582,11 +611,7 @@ def LoadPcae(path: str | Path | None = None):
     # Here, not at the top: it imports torch, which only the features need.
     from lfd_drake.learning.pcae import PcaeFeatures
 
-    if path is None:
-        path = os.environ.get(PCAE_ENV) or None
-    if isinstance(path, str) and path in PCAE_VARIANTS:
-        path = PCAE_VARIANTS[path]
-    path = Path(path) if path is not None else DEFAULT_PCAE_WEIGHTS
+    path = PcaeWeightsPath(path)
     if not path.exists():
         raise FileNotFoundError(
             f"{path}: no PCAE weights; train them with `lfd-drake pretrain-pcae`"

@@ -570,7 +570,10 @@ def bench_train(
     positives (:func:`_bench_positives`: the first 20 of the standard
     dataset's ``box1_open_continuous`` when present), single-threaded, no
     validation selection; then the goal HMM's fit (``hmm_restarts`` restarts)
-    on the latents."""
+    on the latents. ``train_seconds`` is the fit alone: the one-time import
+    the process's first optimiser triggers is ``optimizer_import_seconds``."""
+    import torch
+
     from lfd_drake.learning.pipeline import (  # torch
         GoalModelSettings,
         new_goal_hmm,
@@ -581,6 +584,12 @@ def bench_train(
     pairs, _, where = _bench_positives(data, demos, seed)
     prepare = time.perf_counter() - t
     settings = GoalModelSettings(epochs=epochs, eval_every=epochs)
+    # The first torch optimiser of a process imports torch._dynamo (seconds,
+    # once per process, whatever is trained after): paid and reported here,
+    # before the training's clock.
+    t = time.perf_counter()
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+    optimizer_import = time.perf_counter() - t
     with single_thread():
         rep = new_representation("ours", "continuous", seed, settings)
         t, c = time.perf_counter(), time.process_time()
@@ -605,5 +614,6 @@ def bench_train(
         "hmm_restarts": int(hmm_restarts),
         "hmm_states": int(hmm.n_states_),
         "prepare_seconds": round(prepare, 2),
+        "optimizer_import_seconds": round(optimizer_import, 2),
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }

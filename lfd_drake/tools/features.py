@@ -10,7 +10,10 @@ for every demonstration frame of ``DIR``, the skill-agnostic features of thesis 
 * ``rgb`` (1280): ImageNet CNN features of the *unsegmented* colour image
   (:mod:`lfd_drake.perception.rgb_features`);
 * ``pcae`` (128): the PCAE features again, from the re-rendered cloud (a check of
-  the re-rendering against the stored ``features``).
+  the re-rendering against the stored ``features``);
+* ``pcae_generic``, ``pcae_task`` (128): the features of that PCAE variant (whatever
+  ``--pcae`` says), e.g. the task PCAE's features of a dataset recorded with the
+  default generic one.
 
 The stored demos hold the full configuration of every frame, so nothing is
 re-simulated: the station is put in each frame's state and the camera renders it.
@@ -44,6 +47,7 @@ from tqdm import tqdm
 from lfd_drake.data.features import (
     FEATURE_DIMS,
     FEATURE_KINDS,
+    PCAE_VARIANT_KINDS,
     check_kinds,
     features_path,
     read_sidecar,
@@ -98,10 +102,14 @@ class FeatureExtractors:
 
     def __init__(self, kinds: Sequence[str], pcae_path: str | None = None) -> None:
         self.kinds = list(kinds)
-        self.pcae = None
         self.rgb = None
+        #: The PCAE encoder of each PCAE kind.
+        self.pcae: dict[str, PointCloudEncoder] = {}
         if "pcae" in kinds:
-            self.pcae = PointCloudEncoder(LoadPcae(pcae_path))
+            self.pcae["pcae"] = PointCloudEncoder(LoadPcae(pcae_path))
+        for kind, variant in PCAE_VARIANT_KINDS.items():
+            if kind in kinds:
+                self.pcae[kind] = PointCloudEncoder(LoadPcae(variant))
         if "rgb" in kinds:
             self.rgb = RgbCnnFeatures(threads=1)
 
@@ -115,8 +123,8 @@ class FeatureExtractors:
             out["vfh"] = vfh(P, frame["X_WC"].translation()) if ok else None
         if "gasd" in self.kinds:
             out["gasd"] = gasd(P) if ok else None
-        if "pcae" in self.kinds:
-            out["pcae"] = self.pcae.encode(P, frame["X_WO"]) if ok else None
+        for kind, encoder in self.pcae.items():
+            out[kind] = encoder.encode(P, frame["X_WO"]) if ok else None
         if "rgb" in self.kinds:
             out["rgb"] = self.rgb.transform(frame["rgb"])
         return out

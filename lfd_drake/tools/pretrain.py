@@ -1,25 +1,25 @@
 """Pretraining the point cloud autoencoder on a corpus the project makes itself.
 
-``lfd-drake pretrain-pcae --out DIR`` renders the project's objects through the real
-station camera and perception chain (random lid angles, object poses, arm poses that
-partly occlude, depth noise on), adds synthetic primitive shapes
+``lfd-drake pretrain-pcae --corpus task --out DIR`` renders the project's objects
+through the real station camera and perception chain (random lid angles, object poses,
+arm poses that partly occlude, depth noise on), adds synthetic primitive shapes
 (:mod:`lfd_drake.perception.shapes`) so the features stay skill-agnostic, trains the
 Achlioptas et al. autoencoder with the Chamfer loss, and writes:
 
-- ``DIR/pcae_full.npz`` (encoder + decoder), ``DIR/pcae_encoder.npz`` (what runs
-  online; copy it to ``lfd_drake/weights/`` to ship it);
+- ``DIR/pcae_full.npz`` (encoder + decoder), ``DIR/pcae_task.npz`` (what runs
+  online; ship it as ``lfd_drake/weights/pcae_task.npz``);
 - ``DIR/corpus.npz`` (the clouds, reused by a re-run), ``DIR/report.json`` (losses,
   the lid-angle linear probe) and ``DIR/loss.png``.
 
 Training resumes from ``DIR/pcae_full.npz`` if it exists (``--epochs`` more).
 
-``--corpus generic`` pretrains instead on a corpus without any task object or hinged
-lid (:mod:`lfd_drake.tools.generic_corpus`: meshes of ``pybullet_data`` and primitives,
-rendered through the same station and perception), as the thesis's ShapeNet PCAE;
-it writes ``DIR/pcae_generic.npz`` (ship it as ``lfd_drake/weights/pcae_generic.npz``)
-and reports the lid-angle probe on a held-out set of box1/box2 views
-(``DIR/probe.npz``, seed :data:`PROBE_SEED`) for these weights and for the shipped task
-weights alike.
+``--corpus generic`` (the default, as the shipped default weights) pretrains instead on
+a corpus without any task object or hinged lid (:mod:`lfd_drake.tools.generic_corpus`:
+meshes of ``pybullet_data`` and primitives, rendered through the same station and
+perception), as the thesis's ShapeNet PCAE; it writes ``DIR/pcae_generic.npz`` (ship it
+as ``lfd_drake/weights/pcae_generic.npz``) and reports the lid-angle probe on a held-out
+set of box1/box2 views (``DIR/probe.npz``, seed :data:`PROBE_SEED`) for these weights
+and for the shipped task weights alike.
 """
 
 from __future__ import annotations
@@ -195,7 +195,7 @@ def pretrain_main(args) -> int:
     from lfd_drake.learning.pcae import PcaeFeatures
 
     torch.set_num_threads(max(1, args.threads))
-    generic = getattr(args, "corpus", "task") == "generic"
+    generic = getattr(args, "corpus", "generic") == "generic"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     corpus_file = out / "corpus.npz"
@@ -248,7 +248,7 @@ def pretrain_main(args) -> int:
         _plot_losses(report, out / "loss.png")
         print(json.dumps({k: v for k, v in report.items() if "chamfer" not in k}))
         return 0
-    pcae.save(out / "pcae_encoder.npz", encoder_only=True)
+    pcae.save(out / "pcae_task.npz", encoder_only=True)
     real = np.array([not str(k).startswith("synthetic") for k in kinds])
     features = pcae.transform(clouds[real])
     report = {
