@@ -212,9 +212,17 @@ RECORD = [
 ]
 
 
+def _interruptible() -> None:
+    # As in a terminal: a test run started in the background (`cmd &` without job
+    # control) has SIGINT ignored, which its children inherit, and Python keeps an
+    # ignored SIGINT ignored, so Ctrl-C would never reach the command under test.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _record(out: Path, *extra: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "lfd_drake.cli", *RECORD, "--out", str(out), *extra],
+        preexec_fn=_interruptible,
         **kw,
     )
 
