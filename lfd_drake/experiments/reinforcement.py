@@ -67,7 +67,7 @@ from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
-from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity
+from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity, PcaeMismatch
 from lfd_drake.rl import (
     FitActionModel,
     ImperfectTeacherStyle,
@@ -126,24 +126,19 @@ def check_same_pcae(data: str | Path, settings: RlSettings) -> None:
     features come from other PCAE weights than the ones the rollouts perceive with
     (``$LFD_DRAKE_PCAE``, else the default): the goal model would judge features of
     another encoder."""
-    now = PcaeIdentity()
     demos = load_dataset(
         data, settings.object, settings.skill, settings.mode, clouds=False
     )
     for d in demos:
         info = d.params.get("pcae") if isinstance(d.params, dict) else None
-        same = (
-            info.get("crc32") == now["crc32"]
-            if isinstance(info, dict)
-            else stored_pcae_variant(d) == now["variant"]
-        )
-        if not same:
-            was = stored_pcae_variant(d) or (info or {}).get("file", "?")
-            perceive = now["variant"] or now["file"]
+        # Demos recorded before the identity was stored: the task variant's.
+        made = info if isinstance(info, dict) else PcaeIdentity(stored_pcae_variant(d))
+        differ = PcaeMismatch(made)
+        if differ:
             raise ValueError(
                 f"{data}: the {settings.task} demos' features come from the PCAE "
-                f"{was!r}, the rollouts would perceive with {perceive!r}; "
-                f"set {PCAE_ENV}={was} or re-record the set"
+                f"{differ[0]!r}, the rollouts would perceive with {differ[1]!r}; "
+                f"set {PCAE_ENV}={differ[0]} or re-record the set"
             )
 
 

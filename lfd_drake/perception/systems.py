@@ -594,6 +594,20 @@ def PcaeIdentity(path: str | Path | None = None) -> dict[str, object]:
     return {"variant": variant, "file": file.name, "crc32": int(crc)}
 
 
+def PcaeMismatch(
+    made: dict[str, object], path: str | Path | None = None
+) -> tuple[str, str] | None:
+    """``None`` when the recorded :func:`PcaeIdentity` ``made`` is that of the
+    weights ``path`` names (same CRC-32), else their names ``(made, now)``: the
+    variant, or the file of weights that are no variant."""
+    now = PcaeIdentity(path)
+    if made.get("crc32") == now["crc32"]:
+        return None
+    return str(made.get("variant") or made.get("file") or "?"), str(
+        now["variant"] or now["file"]
+    )
+
+
 def LoadPcae(path: str | Path | None = None):
     """The PCAE encoder from ``path`` (default: the weights shipped with lfd_drake).
 

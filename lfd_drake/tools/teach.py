@@ -69,7 +69,7 @@ from lfd_drake.demos.outcome import Outcome, OutcomeOf
 from lfd_drake.demos.recorder import KEYFRAME_SAMPLE_DELAY
 from lfd_drake.fileio import exclusive_lock
 from lfd_drake.learning.goal_store import LoadGoalModel
-from lfd_drake.perception.systems import LoadPcae, PcaeIdentity
+from lfd_drake.perception.systems import LoadPcae, PcaeIdentity, PcaeMismatch
 from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 from lfd_drake.sim.scripted import StartOpening
@@ -189,12 +189,13 @@ class LiveMonitor:
         ``ValueError`` naming it when it was trained on features of other PCAE
         weights than ``pcae`` (a file or variant; None: the default)."""
         representation, hmm, index = LoadGoalModel(directory)
-        made, now = index.get("pcae"), PcaeIdentity(pcae)
-        if isinstance(made, dict) and made.get("crc32") != now["crc32"]:
+        made = index.get("pcae")
+        differ = PcaeMismatch(made, pcae) if isinstance(made, dict) else None
+        if differ:
             raise ValueError(
                 f"{directory}: the goal model was trained on features of the PCAE "
-                f"{made.get('variant') or made.get('file')!r}, this session perceives "
-                f"with {now['variant'] or now['file']!r}; set LFD_DRAKE_PCAE or --pcae"
+                f"{differ[0]!r}, this session perceives with {differ[1]!r}; set "
+                "LFD_DRAKE_PCAE or --pcae"
             )
         return cls(representation, hmm)
 
