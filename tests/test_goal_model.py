@@ -228,6 +228,37 @@ def test_state_seen_only_at_last_frames_becomes_absorbing() -> None:
     assert g.monitor(seqs[0]).success and not g.monitor(seqs[0][::-1]).success
 
 
+def test_fast_posteriors_equal_hmmlearns() -> None:
+    # FlooredGaussianHMM normalises the posteriors in numpy instead of scipy's
+    # logsumexp (for speed): the same numbers, including -inf entries and the
+    # single-state case, and the same fitted model.
+    from lfd_drake.learning.goal_model import FlooredGaussianHMM
+
+    rng = np.random.default_rng(5)
+    for n_states in (1, 3, 7):
+        model = FlooredGaussianHMM(n_components=n_states)
+        fwd = rng.normal(scale=30.0, size=(40, n_states)) - 500.0
+        bwd = rng.normal(scale=30.0, size=(40, n_states))
+        if n_states > 1:
+            fwd[3, 0] = -np.inf  # a state that cannot be reached at frame 3
+        ours = model._compute_posteriors_log(fwd.copy(), bwd.copy())
+        ref = GaussianHMM._compute_posteriors_log(model, fwd.copy(), bwd.copy())
+        np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(ours.sum(axis=1), 1.0)
+    seqs = sample_sequences(known_hmm(3), n=6, length=30, seed=2)
+    X, lengths = np.concatenate(seqs), [len(s) for s in seqs]
+    kw = dict(n_components=3, covariance_type="diag", random_state=0, n_iter=30)
+    fast = FlooredGaussianHMM(**kw).fit(X, lengths)
+
+    class Reference(FlooredGaussianHMM):
+        _compute_posteriors_log = GaussianHMM._compute_posteriors_log
+
+    ref = Reference(**kw).fit(X, lengths)
+    np.testing.assert_allclose(fast.means_, ref.means_, rtol=1e-10)
+    np.testing.assert_allclose(fast.transmat_, ref.transmat_, rtol=1e-10, atol=1e-14)
+    assert fast.score(X, lengths) == pytest.approx(ref.score(X, lengths), rel=1e-12)
+
+
 # --------------------------------------------------------------------------- threshold
 
 

@@ -170,6 +170,22 @@ class FlooredGaussianHMM(GaussianHMM):
       natural reading of "the skill ends here".
     """
 
+    def _compute_posteriors_log(
+        self, fwdlattice: np.ndarray, bwdlattice: np.ndarray
+    ) -> np.ndarray:
+        # hmmlearn normalises every frame with scipy's logsumexp, whose per-call
+        # overhead was half of a fit's time on these short sequences (one call per
+        # sequence and EM iteration). The same computation in plain numpy.
+        log_gamma = fwdlattice + bwdlattice
+        if log_gamma.shape[1] == 1:
+            return np.ones_like(log_gamma)
+        peak = np.max(log_gamma, axis=1, keepdims=True)
+        peak[~np.isfinite(peak)] = 0.0
+        with np.errstate(under="ignore", divide="ignore"):
+            shifted = np.exp(log_gamma - peak)
+            log_gamma -= peak + np.log(np.sum(shifted, axis=1, keepdims=True))
+            return np.exp(log_gamma)
+
     def _do_mstep(self, stats: dict[str, Any]) -> None:
         old_means = np.array(self.means_, copy=True)
         old_covars = np.array(self._covars_, copy=True)
