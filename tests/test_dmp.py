@@ -291,6 +291,41 @@ def test_keyframe_most_likely_trajectory() -> None:
     assert np.linalg.norm(np.diff(traj.poses[:, :3], axis=0), axis=1).max() < 5e-3
 
 
+def test_keyframe_dwell_rests_at_every_keyframe() -> None:
+    # dwell > 0: the path comes to rest at each keyframe after the first, holds it
+    # for the dwell, and keyframe_times are the ends of the holds.
+    demos, times = keyframe_demos()
+    model = KeyframeActionModel(seed=0).fit(demos, times)
+    plain = model.generate("most_likely", dt=0.01)
+    held = model.generate("most_likely", dt=0.01, dwell=0.4)
+    k = len(plain.keyframe_times)
+    np.testing.assert_allclose(held.keyframe_times[0], 0.0)
+    np.testing.assert_allclose(
+        held.keyframe_times, plain.keyframe_times + 0.4 * np.arange(k), atol=1e-12
+    )
+    np.testing.assert_allclose(held.t[-1], plain.t[-1] + 0.4 * (k - 1), atol=1e-9)
+    for j in range(1, k):
+        end = held.keyframe_times[j]
+        hold = (held.t >= end - 0.4 + 1e-6) & (held.t <= end)
+        assert hold.sum() >= 38
+        np.testing.assert_allclose(
+            held.poses[hold],
+            np.repeat(held.keyframes[j : j + 1], hold.sum(), 0),
+            atol=1e-9,
+        )
+    # No overshoot between keyframes (PCHIP keeps each axis between its ends).
+    for j in range(k - 1):
+        seg = (held.t >= held.keyframe_times[j]) & (
+            held.t <= held.keyframe_times[j + 1] - 0.4
+        )
+        lo = np.minimum(held.keyframes[j, :3], held.keyframes[j + 1, :3]) - 1e-9
+        hi = np.maximum(held.keyframes[j, :3], held.keyframes[j + 1, :3]) + 1e-9
+        assert np.all((held.poses[seg, :3] >= lo) & (held.poses[seg, :3] <= hi))
+    assert np.abs(np.linalg.norm(held.poses[:, 3:], axis=1) - 1.0).max() < 1e-9
+    with pytest.raises(ValueError, match="dwell"):
+        model.generate("most_likely", dwell=-0.1)
+
+
 def test_keyframe_sampling_is_seeded_and_params() -> None:
     demos, times = keyframe_demos()
     model = KeyframeActionModel(seed=0).fit(demos, times)

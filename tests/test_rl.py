@@ -390,3 +390,28 @@ def test_keyframe_returns(scenario):
         assert res.ret == pytest.approx(want, rel=1e-9, abs=1e-12), kind
     # The three differ on this rollout (so each assert above tells them apart).
     assert len({round(hand.sum(), 6), round(hand.mean(), 6), round(hand[-1], 6)}) == 3
+
+
+def test_keyframe_dwell_and_settled_frame(scenario):
+    """``keyframe_dwell``: the path rests at each generated keyframe and the frame
+    is read at the end of the rest (later keyframes shift by the rests before
+    them); ``keyframe_final_frame`` adds a frame at the end of the settle period."""
+    demos, rep, hmm, values, model = _two_demo_models(
+        scenario, "keyframe", seed=5, style="careful"
+    )
+    args = (scenario, "box1", "open", model, rep, hmm, values)
+    theta = model.initial_params()
+    plain = rl.RolloutDiagram(*args, record_period=None).Rollout(
+        theta, np.random.default_rng([0, 0, 0])
+    )
+    held = rl.RolloutDiagram(
+        *args, record_period=None, keyframe_dwell=0.5, keyframe_final_frame=True
+    ).Rollout(theta, np.random.default_rng([0, 0, 0]))
+    k = len(plain.frames["time"])
+    t_plain, t_held = plain.frames["time"], held.frames["time"]
+    assert len(t_held) == k + 1 == held.n_frames
+    np.testing.assert_allclose(t_held[:k], t_plain + 0.5 * np.arange(k), atol=1e-9)
+    assert held.sim_seconds == pytest.approx(plain.sim_seconds + 0.5 * (k - 1))
+    assert t_held[-1] == pytest.approx(held.sim_seconds)
+    with pytest.raises(ValueError, match="keyframe_dwell"):
+        rl.RolloutDiagram(*args, keyframe_dwell=-1.0)

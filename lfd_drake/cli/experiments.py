@@ -29,6 +29,7 @@ from lfd_drake.experiments.settings import (
     Execution,
     MonitoringRun,
     MonitoringSettings,
+    ReturnStudyRun,
     RlRun,
     RlSettings,
     ScenarioRun,
@@ -146,13 +147,30 @@ def _reward_ranking(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
 
 
+@command("keyframe-returns", f"{RL_HANDLERS}:keyframe_returns_main")
+def _keyframe_returns(p: argparse.ArgumentParser) -> None:
+    """which keyframe return ranks outcomes? (rollouts stored once, re-scored)
+
+    Records a fixed set of keyframe rollouts of the task (an imperfect and a
+    teacher action model, with and without a rest at each keyframe) and prints the
+    ROC AUC of every return variant against ground-truth success. Resumable.
+    """
+    add_options(p, ReturnStudyRun, exclude=EXECUTION)
+    _add_rl_settings(p, exclude=("mode",))
+    add_options(p, Execution, title=EXECUTION_TITLE)
+    _add_output(p, "print returns.json")
+
+
 def add_experiment_commands(sub: Any) -> argparse.ArgumentParser:
     """``experiment monitoring | transfer | rl | fig6-3 | reward-ranking``."""
     p = sub.add_parser(
         "experiment", help="run an experiment of the thesis (monitoring, ...)"
     )
     esub = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
-    add_commands(esub, (_monitoring, _transfer, _rl, _fig6_3, _reward_ranking))
+    add_commands(
+        esub,
+        (_monitoring, _transfer, _rl, _fig6_3, _reward_ranking, _keyframe_returns),
+    )
     return p
 
 

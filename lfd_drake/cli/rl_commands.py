@@ -17,11 +17,17 @@ from lfd_drake.experiments.reinforcement import run_rl_experiment
 from lfd_drake.experiments.reinforcement_report import format_table
 from lfd_drake.experiments.reward_ranking import format_ranking, reward_ranking
 from lfd_drake.experiments.scenario import run_scripted_reference, run_skill_scenario
-from lfd_drake.experiments.settings import RlRun, RlSettings, ScenarioRun
+from lfd_drake.experiments.settings import (
+    ReturnStudyRun,
+    RlRun,
+    RlSettings,
+    ScenarioRun,
+)
 from lfd_drake.resources import scenario_file
 
 __all__ = [
     "close_box_main",
+    "keyframe_returns_main",
     "open_box_main",
     "reward_ranking_main",
     "rl_main",
@@ -54,6 +60,34 @@ def rl_main(args: argparse.Namespace) -> int:
     for e in summary["errors"]:
         print(f"error: {e['method']} / seed {e['seed']}: {e['error']}", file=sys.stderr)
     return 1 if summary["errors"] else 0
+
+
+def keyframe_returns_main(args: argparse.Namespace) -> int:
+    """``lfd-drake experiment keyframe-returns ...``: the AUC table."""
+    from lfd_drake.experiments.keyframe_returns import format_returns, run_return_study
+
+    run = from_args(ReturnStudyRun, args)
+    try:
+        dwells = [float(d) for d in run.dwells.split(",") if d.strip()]
+    except ValueError:
+        raise ValueError(
+            f"--dwells: not a comma-separated list of seconds: {run.dwells!r}"
+        ) from None
+    summary = run_return_study(
+        rl_settings(args, mode="keyframe"),
+        run.data,
+        run.out,
+        method=run.method,
+        seed=run.seed,
+        per_source=run.per_source,
+        dwells=dwells,
+        execution=run.execution(),
+        progress=not (args.quiet or args.json),
+    )
+    print(
+        json.dumps(summary, indent=2) if args.json else format_returns(summary), end=""
+    )
+    return 0
 
 
 def reward_ranking_main(args: argparse.Namespace) -> int:

@@ -370,7 +370,8 @@ def _latent_job(
         with contextlib.suppress(ValueError, RuntimeError):
             fit_representation(rep, train, val, derived_seed(seed, task.name, 3), s2)
         zs = rep.transform_demos(task.positives)
-    return {"task": task.name, "method": method, "latents": zs}
+        zn = rep.transform_demos(task.near_misses) if task.near_misses else []
+    return {"task": task.name, "method": method, "latents": zs, "near_misses": zn}
 
 
 def plot_latent(
@@ -381,11 +382,12 @@ def plot_latent(
     path: Path,
     execution: dict[str, Any] | None = None,
 ) -> None:
-    """Figure 6.5: 2-D latents of every positive frame of the open tasks (keyframe
-    ones if any), one row per task and one column per method, coloured by the
-    frame's normalised position in its demonstration (0 first, 1 last). Each method
-    is trained with latent size 2 on the training demos of ``seed``'s split.
-    ``execution``: ``backend`` / ``workers`` / ``address`` of
+    """Figure 6.5: 2-D latents of the open tasks (keyframe ones if any), one column
+    per method and two rows per task: every positive frame coloured by the frame's
+    normalised position in its demonstration (0 first, 1 last), and every frame of
+    the positives and the near-misses coloured by outcome (each demo's last frame
+    drawn larger). Each method is trained with latent size 2 on the training demos
+    of ``seed``'s split. ``execution``: ``backend`` / ``workers`` / ``address`` of
     :func:`lfd_drake.execution.run_jobs` (default serial)."""
     from matplotlib.figure import Figure
 
@@ -408,16 +410,16 @@ def plot_latent(
     for r in results:
         if not r.ok:
             raise RuntimeError(f"latent plot: job {r.key} failed: {r.error}")
-    got = {(r.value["task"], r.value["method"]): r.value["latents"] for r in results}
+    got = {(r.value["task"], r.value["method"]): r.value for r in results}
     fig = Figure(
-        figsize=(3.2 * len(base) + 1.2, 3.0 * len(chosen) + 0.6), layout="constrained"
+        figsize=(3.2 * len(base) + 1.2, 6.0 * len(chosen) + 0.6), layout="constrained"
     )
-    axes = fig.subplots(len(chosen), len(base), squeeze=False)
+    axes = fig.subplots(2 * len(chosen), len(base), squeeze=False)
     sc = None
     for i, t in enumerate(chosen):
         for j, m in enumerate(base):
-            ax = axes[i, j]
-            zs = got[(t.name, m)]
+            zs, zn = got[(t.name, m)]["latents"], got[(t.name, m)]["near_misses"]
+            ax, ax_out = axes[2 * i, j], axes[2 * i + 1, j]
             z = np.concatenate(zs, axis=0)
             pos = np.concatenate(
                 [np.linspace(0.0, 1.0, len(zi)) if len(zi) > 1 else [1.0] for zi in zs]
@@ -425,12 +427,33 @@ def plot_latent(
             sc = ax.scatter(
                 z[:, 0], z[:, 1], c=pos, cmap="viridis", s=8, vmin=0, vmax=1
             )
-            ax.set_xticks([])
-            ax.set_yticks([])
+            for group, colour, label in (
+                (zs, "tab:blue", "success"),
+                (zn, "tab:red", "near-miss"),
+            ):
+                if not len(group):
+                    continue
+                zg = np.concatenate(group, axis=0)
+                ax_out.scatter(zg[:, 0], zg[:, 1], s=5, c=colour, alpha=0.35)
+                last = np.stack([g[-1] for g in group])
+                ax_out.scatter(
+                    last[:, 0],
+                    last[:, 1],
+                    s=28,
+                    c=colour,
+                    edgecolors="k",
+                    linewidths=0.4,
+                    label=f"{label} (last frame)",
+                )
+            for a in (ax, ax_out):
+                a.set_xticks([])
+                a.set_yticks([])
             if i == 0:
                 ax.set_title(_display(m))
             if j == 0:
-                ax.set_ylabel(t.name, fontsize=8)
+                ax.set_ylabel(f"{t.name}\nby position", fontsize=8)
+                ax_out.set_ylabel(f"{t.name}\nby outcome", fontsize=8)
+                ax_out.legend(fontsize=6, loc="best")
     if sc is not None:
         fig.colorbar(sc, ax=axes, label="position in demonstration", shrink=0.8)
     fig.suptitle(f"2-D latent space, seed {seed}")

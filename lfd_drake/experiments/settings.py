@@ -45,6 +45,7 @@ __all__ = [
     "MonitoringRun",
     "MonitoringSettings",
     "OBJECT_HMMS",
+    "ReturnStudyRun",
     "RlRun",
     "RlSettings",
     "SOURCE_FEATURES",
@@ -496,6 +497,23 @@ class RlRun(Execution):
         min=1,
     )
     plots: bool = _opt(True, "write no figures", flag="--no-plots")
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class ReturnStudyRun(Execution):
+    """What the keyframe-return study records and where
+    (:mod:`lfd_drake.experiments.keyframe_returns`)."""
+
+    out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
+    data: str = _opt(dc.MISSING, "dataset with the task's positives", metavar="DIR")
+    method: str = _opt("ours", "goal model", choices=("ours", "pca", "umap"))
+    seed: int = _opt(0, "seed of the goal model, exploration and poses")
+    per_source: int = _opt(
+        12, "rollouts per action model (imperfect, teacher)", metavar="N", min=2
+    )
+    dwells: str = _opt(
+        "0,0.5", "rest at each keyframe [s], one rollout set each", metavar="D,D"
+    )
 
 
 @dc.dataclass(frozen=True, kw_only=True)

@@ -33,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 from hmmlearn.hmm import GaussianHMM
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 __all__ = ["KeyframeActionModel", "KeyframeTrajectory"]
@@ -349,6 +349,7 @@ class KeyframeActionModel:
         rng: np.random.Generator | int | None = None,
         sample_emissions: bool = True,
         time_scale: float = 1.0,
+        dwell: float = 0.0,
     ) -> KeyframeTrajectory:
         """Produce a trajectory sampled every ``dt`` seconds.
 
@@ -356,7 +357,8 @@ class KeyframeActionModel:
         ``method='sample'``: random state sequence and (``sample_emissions``) a
         Gaussian emission sample per state; ``rng`` is a Generator or a seed (default:
         the model's own Generator, seeded in the constructor).  ``time_scale``
-        stretches the mean durations.
+        stretches the mean durations. ``dwell`` > 0: the path stops at every
+        keyframe after the first and holds it that long (see :meth:`interpolate`).
         """
         if method == "most_likely":
             states = self.most_likely_states()
@@ -377,7 +379,7 @@ class KeyframeActionModel:
             raise ValueError("method must be 'most_likely' or 'sample'")
         keys = _align(keys, self.reference_quat_)
         t_keys = np.concatenate([[0.0], np.cumsum(self.durations_[states[1:]])])
-        return self.interpolate(t_keys * time_scale, keys, dt, states)
+        return self.interpolate(t_keys * time_scale, keys, dt, states, dwell=dwell)
 
     def interpolate(
         self,
@@ -385,14 +387,28 @@ class KeyframeActionModel:
         keys: np.ndarray,
         dt: float = 0.01,
         states: np.ndarray | None = None,
+        dwell: float = 0.0,
     ) -> KeyframeTrajectory:
-        """Spline through keyframe poses ``keys`` (k, 7) at times ``t_keys`` (k,)."""
+        """Spline through keyframe poses ``keys`` (k, 7) at times ``t_keys`` (k,).
+
+        ``dwell`` > 0 moves as a teacher giving keyframes does: the path comes to
+        rest at every keyframe after the first and holds it ``dwell`` seconds
+        (later keyframes are shifted by the holds before them). Positions are then
+        a shape-preserving PCHIP through the keyframes with every hold as a repeated
+        point (zero velocity at each keyframe, no overshoot), orientations piecewise
+        SLERP; ``keyframe_times`` are the ends of the holds, when a teacher's
+        snapshot would be taken.
+        """
         t_keys = np.asarray(t_keys, dtype=float)
         keys = _normalise_quats(keys)
         if keys.shape[0] < 2:
             raise ValueError("need at least two keyframes to interpolate")
         if np.any(np.diff(t_keys) <= 0):
             raise ValueError("keyframe times must increase")
+        if dwell < 0:
+            raise ValueError(f"dwell must be >= 0, got {dwell}")
+        if dwell > 0:
+            return self._interpolate_dwelling(t_keys, keys, dt, states, float(dwell))
         n = int(np.floor(t_keys[-1] / dt + 1e-9)) + 1
         t = np.arange(n) * dt
         if t[-1] < t_keys[-1] - 1e-9:
@@ -413,3 +429,33 @@ class KeyframeActionModel:
         poses = np.hstack([pos, q / np.linalg.norm(q, axis=1, keepdims=True)])
         st = np.arange(keys.shape[0]) if states is None else np.asarray(states)
         return KeyframeTrajectory(t, poses, t_keys, keys, st)
+
+    def _interpolate_dwelling(
+        self,
+        t_keys: np.ndarray,
+        keys: np.ndarray,
+        dt: float,
+        states: np.ndarray | None,
+        dwell: float,
+    ) -> KeyframeTrajectory:
+        """:meth:`interpolate` with a hold of ``dwell`` s at every later keyframe."""
+        k = keys.shape[0]
+        shift = dwell * np.arange(k)  # holds before (and at) each keyframe
+        arrive = t_keys + np.concatenate([[0.0], shift[:-1]])
+        leave = t_keys + shift
+        knots = np.concatenate([[arrive[0]], np.ravel(np.c_[arrive[1:], leave[1:]])])
+        knot_keys = np.concatenate([keys[:1], np.repeat(keys[1:], 2, axis=0)])
+        n = int(np.floor(knots[-1] / dt + 1e-9)) + 1
+        t = np.arange(n) * dt
+        if t[-1] < knots[-1] - 1e-9:
+            t = np.append(t, knots[-1])
+        pos = PchipInterpolator(knots, knot_keys[:, :3])(t)
+        rot = Rotation.from_quat(_wxyz_to_xyzw(knot_keys[:, 3:]))
+        q = _xyzw_to_wxyz(Slerp(knots, rot)(t).as_quat())
+        q = _align(np.hstack([pos, q]), keys[0, 3:])[:, 3:]
+        for i in range(1, q.shape[0]):
+            if q[i] @ q[i - 1] < 0:
+                q[i] = -q[i]
+        poses = np.hstack([pos, q / np.linalg.norm(q, axis=1, keepdims=True)])
+        st = np.arange(k) if states is None else np.asarray(states)
+        return KeyframeTrajectory(t, poses, leave, keys, st)

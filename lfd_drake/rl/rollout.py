@@ -285,6 +285,11 @@ class RolloutDiagram:
             the keyframes: ``"sum"`` (the thesis's ``sum_t p_t . V``, default),
             ``"mean"`` (the sum over the number of keyframes) or ``"last"`` (the
             last keyframe's reward: only where the execution ended up counts).
+        keyframe_dwell: keyframe mode: the path rests this long at each generated
+            keyframe and the frame is read at the end of the rest (as a teacher's
+            snapshot after a pause); 0 (default) reads it mid-motion.
+        keyframe_final_frame: keyframe mode: one more frame at the end of the
+            settle period (default off).
     """
 
     def __init__(
@@ -303,6 +308,8 @@ class RolloutDiagram:
         settle: float = 1.5,
         record_period: float | None = 1.0 / 30.0,
         keyframe_return: str = "sum",
+        keyframe_dwell: float = 0.0,
+        keyframe_final_frame: bool = False,
         _spec: RolloutSpec | None = None,
     ) -> None:
         self._spec = _spec
@@ -320,6 +327,8 @@ class RolloutDiagram:
                 "settle": settle,
                 "record_period": record_period,
                 "keyframe_return": keyframe_return,
+                "keyframe_dwell": keyframe_dwell,
+                "keyframe_final_frame": keyframe_final_frame,
             },
         )
         if keyframe_return not in KEYFRAME_RETURNS:
@@ -328,6 +337,10 @@ class RolloutDiagram:
                 f"{keyframe_return!r}"
             )
         self.keyframe_return = keyframe_return
+        if keyframe_dwell < 0:
+            raise ValueError(f"keyframe_dwell must be >= 0, got {keyframe_dwell}")
+        self.keyframe_dwell = float(keyframe_dwell)
+        self.keyframe_final_frame = bool(keyframe_final_frame)
         self.scenario = scenario
         self.object_name = object_name
         self.skill = skill
@@ -358,7 +371,11 @@ class RolloutDiagram:
             )
         else:
             self.source = KeyframeTrajectorySource.AddToBuilder(
-                builder, self.station, action_model.model, RigidTransform()
+                builder,
+                self.station,
+                action_model.model,
+                RigidTransform(),
+                dwell=self.keyframe_dwell,
             )
         self.chain = AddPerceptionChain(
             builder, self.station, scenario, object_name, pcae=pcae
@@ -586,7 +603,10 @@ class RolloutDiagram:
             return times[times <= t_end] if record_frames else np.zeros(0)
         times = np.asarray(rollout.keyframes.keyframe_times) + rollout.times[0]
         times = times + KEYFRAME_SAMPLE_DELAY
-        return times[times <= t_end]
+        times = times[times <= t_end]
+        if self.keyframe_final_frame:
+            times = np.append(times, t_end)
+        return times
 
     def _CheckTimes(
         self, rollout: ObjectFrameRollout, t_end: float, early_stop: float | None

@@ -315,6 +315,8 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
         sample_emissions: in ``"sample"`` mode, draw each keyframe from its
             emission (else the mean).
         start_time: when the movement starts [s].
+        dwell: the path rests this long at every keyframe after the first
+            (:meth:`KeyframeActionModel.interpolate`); 0 passes through them.
     """
 
     def __init__(
@@ -328,6 +330,7 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
         time_scale: float = 1.0,
         sample_emissions: bool = True,
         start_time: float = 0.0,
+        dwell: float = 0.0,
     ) -> None:
         if mode not in ("most_likely", "sample"):
             raise ValueError(f"mode must be 'most_likely' or 'sample', got {mode!r}")
@@ -337,6 +340,7 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
         self._time_scale = float(time_scale)
         self._sample_emissions = bool(sample_emissions)
         self._start_time = float(start_time)
+        self._dwell = float(dwell)
         super().__init__(
             self._Rollout(self._model.get_params(), int(seed), RigidTransform(X_WO))
         )
@@ -354,6 +358,7 @@ class KeyframeTrajectorySource(_ObjectFramePathSource):
             rng=np.random.default_rng(seed),
             sample_emissions=self._sample_emissions,
             time_scale=self._time_scale,
+            dwell=self._dwell,
         )
         return ObjectFrameRollout(
             times=self._start_time + np.asarray(traj.t, dtype=np.float64),

@@ -1,0 +1,57 @@
+"""The keyframe-return study's scoring (no Drake: synthetic latents)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lfd_drake.experiments.keyframe_returns import (
+    RETURN_VARIANTS,
+    GoalParts,
+    floored_goal,
+    score_returns,
+)
+from lfd_drake.learning.goal_model import GoalHMM
+from lfd_drake.learning.reward import MrpValues
+
+
+def _progress(rng, n_frames: int, reach: float) -> np.ndarray:
+    """Latents along a path from (0, 0) to (4, 4) up to ``reach`` of it, then
+    back to the start (a lid that rises and falls shut again)."""
+    up = np.linspace(0.0, reach, n_frames)
+    s = up if reach >= 1.0 else np.concatenate([up, up[::-1][1:3]])
+    return np.stack([4 * s, 4 * s**2], 1) + 0.08 * rng.normal(size=(len(s), 2))
+
+
+def test_returns_rank_successes_and_floor_keeps_rows_stochastic() -> None:
+    rng = np.random.default_rng(0)
+    demos = [_progress(rng, 7, 1.0) for _ in range(10)]
+    goal = GoalHMM(candidates=(4, 5), seed=0).fit(demos)
+    values = MrpValues(sequence_length=7, seed=2).fit_hmm(
+        goal.hmm_, sorted(goal.terminal_states_)
+    )
+    base = GoalParts(goal.hmm_, np.asarray(values.values_), goal)
+    floored = floored_goal(base, 0.1)
+    np.testing.assert_allclose(floored.hmm.transmat_.sum(axis=1), 1.0)
+    assert floored.hmm.transmat_.min() >= 0.1 / goal.n_states_ - 1e-12
+    assert goal.hmm_.transmat_.min() < 0.1 / goal.n_states_  # the original untouched
+
+    def rollout(reach: float) -> dict:
+        z = _progress(rng, 7, reach)
+        settled = z[-1:] + 0.05 * rng.normal(size=(1, 2))
+        return {
+            "latent": np.vstack([z, settled]).tolist(),
+            "valid": [True] * (len(z) + 1),
+            "success": reach >= 1.0,
+        }
+
+    rollouts = [rollout(1.0) for _ in range(6)] + [rollout(0.6) for _ in range(6)]
+    goals = {"base": base, "floored": floored, "fewer": base}
+    auc = score_returns(rollouts, goals)
+    assert set(auc) == {"keyframes", "with_settled"}
+    assert set(auc["keyframes"]) == set(RETURN_VARIANTS)
+    # Ending back at the start is what a failure looks like here: the returns that
+    # look at the end of the execution rank every success first.
+    for name in ("filtered_last", "smoothed_last", "floored_last", "monitor_margin"):
+        assert auc["keyframes"][name] == 1.0, name
+    # Only one class: no AUC.
+    assert score_returns(rollouts[:6], goals)["keyframes"]["filtered_sum"] is None
