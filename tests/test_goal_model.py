@@ -259,6 +259,32 @@ def test_fast_posteriors_equal_hmmlearns() -> None:
     assert fast.score(X, lengths) == pytest.approx(ref.score(X, lengths), rel=1e-12)
 
 
+def test_scaled_fit_equals_log_space_fit() -> None:
+    # GoalHMM runs Baum-Welch with hmmlearn's scaled passes (faster) and scores in
+    # log space: the model is hmmlearn's log-space fit to rounding.
+    from lfd_drake.learning.goal_model import FlooredGaussianHMM
+
+    seqs = sample_sequences(known_hmm(3), n=6, length=30, seed=4)
+    goal = GoalHMM(candidates=(3,), n_init=1, seed=0).fit(seqs)
+    assert goal.hmm_.implementation == "log"
+    X, lengths = np.concatenate(seqs), [len(s) for s in seqs]
+    ref = FlooredGaussianHMM(
+        n_components=3,
+        covariance_type="diag",
+        min_covar=goal.covar_floor_,
+        covars_prior=0.0,
+        n_iter=100,
+        tol=1e-3,
+        random_state=3,
+        implementation="log",
+    ).fit(X, lengths)
+    np.testing.assert_allclose(goal.hmm_.means_, ref.means_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(goal.hmm_.transmat_, ref.transmat_, atol=1e-12)
+    assert goal.log_likelihoods_[3] == pytest.approx(ref.score(X, lengths), rel=1e-12)
+    # Reversed sequences score in log space without underflow.
+    assert np.all(np.isfinite(goal.reversed_scores_))
+
+
 # --------------------------------------------------------------------------- threshold
 
 

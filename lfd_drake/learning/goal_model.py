@@ -316,6 +316,28 @@ class GoalHMM:
     ) -> tuple[FlooredGaussianHMM, float]:
         best: tuple[FlooredGaussianHMM, float] | None = None
         for r in range(self.n_init):
+            hmm = self._baum_welch(X, lengths, n, floor, self.seed + 1000 * r + n)
+            ll = float(hmm.score(X, lengths))
+            if np.isfinite(ll) and (best is None or ll > best[1]):
+                best = (hmm, ll)
+        if best is None:
+            raise RuntimeError(f"HMM with {n} states: no restart gave a finite fit")
+        return best
+
+    def _baum_welch(
+        self, X: np.ndarray, lengths: list[int], n: int, floor: float, seed: int
+    ) -> FlooredGaussianHMM:
+        """One EM fit. hmmlearn's scaled forward-backward is run first: the same EM
+        as its log-space one (the same iterates and log-likelihoods to rounding)
+        at 2-2.5x the speed; where it underflows the fit is redone in log space.
+        Scoring always uses log space (an order-reversed demo's likelihood
+        underflows the scaled pass)."""
+        limits = (
+            threadpool_limits(limits=self.n_threads)
+            if self.n_threads is not None
+            else contextlib.nullcontext()
+        )
+        for implementation in ("scaling", "log"):
             hmm = FlooredGaussianHMM(
                 n_components=n,
                 covariance_type="diag",
@@ -323,22 +345,20 @@ class GoalHMM:
                 covars_prior=0.0,
                 n_iter=self.n_iter,
                 tol=self.tol,
-                random_state=self.seed + 1000 * r + n,
+                random_state=seed,
+                implementation=implementation,
             )
-            limits = (
-                threadpool_limits(limits=self.n_threads)
-                if self.n_threads is not None
-                else contextlib.nullcontext()
-            )
-            with warnings.catch_warnings(), limits:
-                warnings.simplefilter("ignore")  # KMeans / convergence chatter
-                hmm.fit(X, lengths)
-            ll = float(hmm.score(X, lengths))
-            if np.isfinite(ll) and (best is None or ll > best[1]):
-                best = (hmm, ll)
-        if best is None:
-            raise RuntimeError(f"HMM with {n} states: no restart gave a finite fit")
-        return best
+            try:
+                with warnings.catch_warnings(), limits:
+                    warnings.simplefilter("ignore")  # KMeans / convergence chatter
+                    hmm.fit(X, lengths)
+            except ValueError as e:
+                if implementation == "log" or "underflow" not in str(e):
+                    raise
+                continue
+            hmm.implementation = "log"
+            return hmm
+        raise AssertionError("unreachable")
 
     def fit(self, latent_demos: Sequence[np.ndarray]) -> GoalHMM:
         """Fit on the latent sequences (T_i, d) of the training demonstrations."""
