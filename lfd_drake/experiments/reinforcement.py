@@ -204,7 +204,9 @@ def prepare_demos(
             settings.mode,
             settings.imperfect_demos,
             settings.record_seed,
-            style=ImperfectTeacherStyle(settings.skill, settings.imperfect_base),
+            style=ImperfectTeacherStyle(
+                settings.skill, settings.imperfect_base, settings.mode
+            ),
             progress=progress,
         )
         SaveActionDemos(path, imperfect)

@@ -20,6 +20,7 @@ The names below are importable from here.
 
 from lfd_drake.rl.actions import (
     IMPERFECT_SWEEP_TO,
+    IMPERFECT_SWEEP_TO_KEYFRAME,
     ActionDemo,
     ActionDemosFromDataset,
     ActionModel,
@@ -67,6 +68,7 @@ __all__ = [
     "EARLY_STOP_FRAMES",
     "FAILED_RETURN",
     "IMPERFECT_SWEEP_TO",
+    "IMPERFECT_SWEEP_TO_KEYFRAME",
     "KEYFRAME_RETURNS",
     "SAMPLE_DELAY",
     "STATE_FILE",

@@ -47,6 +47,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "IMPERFECT_SWEEP_TO",
+    "IMPERFECT_SWEEP_TO_KEYFRAME",
     "ActionDemo",
     "ActionDemosFromDataset",
     "ActionModel",
@@ -61,10 +62,20 @@ __all__ = [
 #: Where the imperfect teacher's sweep ends [rad of lid angle], per skill: open
 #: stops short of vertical (about 1.53 rad; the lid falls back), close does not
 #: push the open lid back past vertical (it falls open again). The scripted
-#: reference sweeps to 1.8 (open) and 1.2 (close).
+#: reference sweeps to 1.8 (open) and 1.2 (close). Keyframe close
+#: (:data:`IMPERFECT_SWEEP_TO_KEYFRAME`) stops further out.
 IMPERFECT_SWEEP_TO: dict[str, tuple[float, float]] = {
     "open": (1.42, 1.50),
     "close": (1.56, 1.64),
+}
+#: The keyframe teacher's ranges. Its careful sweep ends at rest, but the lid
+#: keeps moving: with close at 1.56-1.64 rad 5 of 6 box1 demos (and 13 of 15
+#: rollouts of their keyframe model) closed the lid, so the initial policy had
+#: nothing to learn. At 1.66-1.74 all 6 box1 and all 6 box2 demos fail (the lid
+#: falls back open), 0.1 rad short of the successes.
+IMPERFECT_SWEEP_TO_KEYFRAME: dict[str, tuple[float, float]] = {
+    "open": (1.42, 1.50),
+    "close": (1.66, 1.74),
 }
 
 
@@ -114,11 +125,15 @@ def ActionDemosFromDataset(demos: list[Demonstration]) -> list[ActionDemo]:
     return out
 
 
-def ImperfectTeacherStyle(skill: str, base: str = "quick") -> TeacherStyle:
+def ImperfectTeacherStyle(
+    skill: str, base: str = "quick", mode: str = "continuous"
+) -> TeacherStyle:
     """A teacher style whose sweep ends just short of success (see
-    :data:`IMPERFECT_SWEEP_TO`): ``base``'s habits otherwise."""
+    :data:`IMPERFECT_SWEEP_TO`, :data:`IMPERFECT_SWEEP_TO_KEYFRAME` for ``mode``
+    ``"keyframe"``): ``base``'s habits otherwise."""
     s = TEACHER_STYLES[base]
-    lo_hi = IMPERFECT_SWEEP_TO[skill]
+    table = IMPERFECT_SWEEP_TO_KEYFRAME if mode == "keyframe" else IMPERFECT_SWEEP_TO
+    lo_hi = table[skill]
     field = "sweep_to_open" if skill == "open" else "sweep_to_close"
     return dc.replace(
         s,
@@ -155,7 +170,7 @@ def RecordActionDemos(
     Keyframe mode samples at the keyframes, continuous mode at ``rate`` Hz; only
     the actions (``X_OE`` in the perceived object frame) are kept.
     """
-    style = ImperfectTeacherStyle(skill) if style is None else style
+    style = ImperfectTeacherStyle(skill, mode=mode) if style is None else style
     runner = EpisodeRunner(
         scenario,
         include_cameras=True,
