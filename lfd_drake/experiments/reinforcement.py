@@ -62,7 +62,7 @@ from lfd_drake.experiments.reinforcement_report import (
     summarize,
 )
 from lfd_drake.experiments.runner import Resumable, run_resumable
-from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_stored_settings
+from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_rl_settings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_store import SaveGoalModel
@@ -278,6 +278,7 @@ def run_one(
         values,
         meshcat=meshcat,
         keyframe_return=settings.keyframe_return,
+        keyframe_dwell=settings.keyframe_dwell,
     )
     build_seconds = time.perf_counter() - t1
     report = RunPolicySearch(
@@ -404,7 +405,7 @@ def _resumable(
         plan=plan,
         unpack=unpack,
         describe=lambda r: f"{r['method']} / seed {r['seed']}",
-        reusable=lambda r: upgrade_stored_settings(r.get("settings")) == want,
+        reusable=lambda r: upgrade_rl_settings(r.get("settings")) == want,
         key_fields=("method", "seed"),
     )
 

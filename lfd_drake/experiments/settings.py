@@ -53,7 +53,9 @@ __all__ = [
     "TransferRun",
     "TransferSettings",
     "parse_kinds",
+    "RL_LEGACY_SETTINGS",
     "upgrade_monitoring_settings",
+    "upgrade_rl_settings",
     "upgrade_stored_settings",
 ]
 
@@ -78,6 +80,9 @@ LEGACY_SETTINGS: dict[str, Any] = {"contrastive_margin": "literal"}
 #: The monitoring records' own :data:`LEGACY_SETTINGS`: ``apart_kinds`` (records
 #: stored before it existed evaluated every near-miss kind in the standard mix).
 MONITORING_LEGACY_SETTINGS: dict[str, Any] = {"apart_kinds": []}
+#: The RL records' own: ``keyframe_dwell`` (before it existed keyframes were read
+#: mid-motion).
+RL_LEGACY_SETTINGS: dict[str, Any] = {"keyframe_dwell": 0.0}
 #: Near-miss kinds whose failure the object-centric inputs cannot show (the
 #: monitoring experiment's default ``apart_kinds``; ``skill/kind`` or ``kind``):
 #: each ends with the articulated part where a success leaves it and fails only
@@ -120,6 +125,15 @@ def upgrade_stored_settings(stored: Any) -> Any:
     if not isinstance(stored, dict):
         return stored
     return {**LEGACY_SETTINGS, **stored}
+
+
+def upgrade_rl_settings(stored: Any) -> Any:
+    """An RL record's stored settings as ``dataclasses.asdict(RlSettings)`` writes
+    them today (:func:`upgrade_stored_settings` and the :data:`RL_LEGACY_SETTINGS`)."""
+    stored = upgrade_stored_settings(stored)
+    if not isinstance(stored, dict):
+        return stored
+    return {**RL_LEGACY_SETTINGS, **stored}
 
 
 def upgrade_monitoring_settings(stored: Any) -> Any:
@@ -332,10 +346,20 @@ class RlSettings:
     )
     #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
     #: of the keyframes' POMRP rewards (the thesis), their mean, or the last one.
+    #: The mean: over a stored set of box1 open keyframe rollouts the sum ranked
+    #: successes below failures (ROC AUC 0.37-0.39: it grows with the number of
+    #: generated keyframes), the mean at 0.92 / 1.00 (mid-motion / resting
+    #: keyframes), box1 close 0.98 / 0.99 (docs/experiments/keyframe_returns.md).
     keyframe_return: str = _opt(
-        "sum",
+        "mean",
         "keyframe mode's return from the keyframes' rewards",
         choices=("sum", "mean", "last"),
+    )
+    #: Keyframe mode: the generated path rests this long at each keyframe and the
+    #: frame is read at the end of the rest, as the teachers' snapshots are taken
+    #: after a pause (0: mid-motion, as runs stored before the option were).
+    keyframe_dwell: float = _opt(
+        0.5, "keyframe mode: rest at each generated keyframe [s]", min=0.0
     )
     save_rollouts: bool = _opt(False, "replay every rollout")
     html: bool = _opt(True, "no HTML replays", flag="--no-html")
