@@ -13,7 +13,12 @@ import pytest
 
 from lfd_drake.experiments import reinforcement as rx
 from lfd_drake.experiments import reinforcement_report as report
-from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_stored_settings
+from lfd_drake.experiments.settings import (
+    RlRun,
+    RlSettings,
+    upgrade_rl_settings,
+    upgrade_stored_settings,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -154,6 +159,17 @@ def test_runs_stored_before_the_hinge_option_count_as_literal():
         RlSettings(contrastive_margin="literal").goal_model().contrastive_margin
         == "literal"
     )
+
+
+def test_runs_stored_before_the_dwell_option_read_keyframes_mid_motion():
+    # Stored before ``keyframe_dwell`` existed: computed without a rest, reused
+    # under --keyframe-dwell 0 only.
+    mid = dc.asdict(RlSettings(mode="keyframe", keyframe_dwell=0.0))
+    old = {k: v for k, v in mid.items() if k != "keyframe_dwell"}
+    assert upgrade_rl_settings(old) == mid
+    assert upgrade_rl_settings(old) != dc.asdict(RlSettings(mode="keyframe"))
+    assert RlSettings().keyframe_dwell == 0.5
+    assert RlSettings().keyframe_return == "mean"
 
 
 def test_rl_on_stored_data_needs_the_pcae_that_made_its_features(tmp_path, monkeypatch):
