@@ -260,7 +260,7 @@ def record_rollouts(
             for i, theta in enumerate(thetas):
                 jobs.append(
                     Job(
-                        f"{name}/{source}/{i}",
+                        f"{name}/{source}/{i}/x{settings.exploration_scale:g}",
                         _rollout_job,
                         dict(
                             spec=spec,

@@ -340,9 +340,15 @@ class RlSettings:
     n_elites: int = 5
     n_greedy: int = _opt(1, "greedy executions per checkpoint", flag="--greedy")
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
-    #: x 1.41) because a handful of demos of one teacher vary little.
-    exploration_scale: float = _opt(
-        2.0, "factor of the initial exploration", positive=True
+    #: x 1.41) because a handful of demos of one teacher vary little. None: 2 for
+    #: continuous, 8 for keyframe demos (std x 2.8), whose keyframe variances are a
+    #: few mm while the lid-closing sweep end lies about 1.5 cm further: at 2 no
+    #: rollout of 30 closed box1's lid, at 8 three did and the greedy execution
+    #: after episode 5 succeeded (docs/experiments/rl.md).
+    exploration_scale: float | None = _opt(
+        None,
+        "factor of the initial exploration (default 2 continuous, 8 keyframe)",
+        positive=True,
     )
     #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
     #: of the keyframes' POMRP rewards (the thesis), their mean, or the last one.
@@ -372,6 +378,9 @@ class RlSettings:
         if not self.imperfect_base:
             base = "quick" if self.mode == "continuous" else "careful"
             object.__setattr__(self, "imperfect_base", base)
+        if self.exploration_scale is None:
+            scale = 2.0 if self.mode == "continuous" else 8.0
+            object.__setattr__(self, "exploration_scale", scale)
         if not self.scenario_file:
             object.__setattr__(
                 self,
