@@ -45,13 +45,17 @@ import numpy as np
 from lfd_drake.data.load import load_dataset
 from lfd_drake.execution import Job, run_jobs
 from lfd_drake.experiments.common import out_lock, save_figure
-from lfd_drake.experiments.reinforcement import prepare_demos, rollout_scenario
+from lfd_drake.experiments.reinforcement import (
+    prepare_demos,
+    rollout_scenario,
+    train_goal_model,
+)
 from lfd_drake.experiments.settings import RlSettings
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_model import GoalHMM
 from lfd_drake.learning.goal_store import LoadGoalModel, SaveGoalModel
 from lfd_drake.learning.reward import MrpValues, forward_beliefs, step_rewards
-from lfd_drake.rl import ActionDemosFromDataset, FitActionModel, TrainGoalModel
+from lfd_drake.rl import ActionDemosFromDataset, FitActionModel
 from lfd_drake.rl.rollout import RolloutDiagram
 
 __all__ = [
@@ -209,17 +213,7 @@ def record_rollouts(
         rep, hmm, index = LoadGoalModel(out / "goal_model")
         values = np.asarray(index["values"], float)
     else:
-        rep, hmm, mrp, info = TrainGoalModel(
-            method,
-            "keyframe",
-            list(positives),
-            seed=seed,
-            epochs=settings.epochs,
-            eval_every=settings.eval_every,
-            latent_dim=settings.latent_dim,
-            hmm_restarts=settings.hmm_restarts,
-            contrastive_margin=settings.contrastive_margin,
-        )
+        rep, hmm, mrp, _ = train_goal_model(settings, method, seed, positives)
         values = np.asarray(mrp.values_, float)
         SaveGoalModel(
             out / "goal_model",

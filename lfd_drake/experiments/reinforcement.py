@@ -87,6 +87,7 @@ __all__ = [
     "rollout_scenario",
     "run_one",
     "run_rl_experiment",
+    "train_goal_model",
 ]
 
 RESULTS_FILE = "results.jsonl"
@@ -219,6 +220,27 @@ def prepare_demos(
 # --------------------------------------------------------------------------- one run
 
 
+def train_goal_model(
+    settings: RlSettings,
+    method: str,
+    seed: int,
+    positives: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> tuple[Any, Any, Any, dict]:
+    """:func:`~lfd_drake.rl.goal.TrainGoalModel` with the run's goal-model
+    settings: ``(representation, goal_hmm, mrp_values, info)``."""
+    return TrainGoalModel(
+        method,
+        settings.mode,
+        list(positives),
+        seed=int(seed),
+        epochs=settings.epochs,
+        eval_every=settings.eval_every,
+        latent_dim=settings.latent_dim,
+        hmm_restarts=settings.hmm_restarts,
+        contrastive_margin=settings.contrastive_margin,
+    )
+
+
 def run_one(
     method: str,
     seed: int,
@@ -240,17 +262,7 @@ def run_one(
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    rep, hmm, values, info = TrainGoalModel(
-        method,
-        settings.mode,
-        list(positives),
-        seed=int(seed),
-        epochs=settings.epochs,
-        eval_every=settings.eval_every,
-        latent_dim=settings.latent_dim,
-        hmm_restarts=settings.hmm_restarts,
-        contrastive_margin=settings.contrastive_margin,
-    )
+    rep, hmm, values, info = train_goal_model(settings, method, seed, positives)
     train_seconds = time.perf_counter() - t0
     # The goal model on disk, for `lfd-drake teach --goal-model OUT/goal_model`.
     SaveGoalModel(
