@@ -211,6 +211,12 @@ def record_rollouts(
     positives, imperfect, _ = prepare_demos(out, settings, data, progress=progress)
     if (out / "goal_model" / "goal_model.json").exists():
         rep, hmm, index = LoadGoalModel(out / "goal_model")
+        stored = (index.get("method"), index.get("seed"), index.get("task"))
+        if stored != (method, seed, settings.task):
+            raise ValueError(
+                f"{out / 'goal_model'}: holds the goal model of method, seed, task "
+                f"{stored}, not {(method, seed, settings.task)}; use another --out"
+            )
         values = np.asarray(index["values"], float)
     else:
         rep, hmm, mrp, _ = train_goal_model(settings, method, seed, positives)
