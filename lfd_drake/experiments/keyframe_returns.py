@@ -100,8 +100,7 @@ def _monitor_margin(g: GoalParts, Z: np.ndarray, ok: np.ndarray) -> float:
     terminal ranks below every execution that ends in one."""
     res = g.goal.monitor(Z[ok])
     margin = float(res.score) - float(g.goal.threshold_)
-    ends_terminal = "not terminal" not in str(res.reason)
-    return margin if ends_terminal else margin - 1e6
+    return margin if res.terminal_ok else margin - 1e6
 
 
 #: name -> (which goal model: "base" / "floored" / "fewer", score function).
