@@ -92,6 +92,23 @@ def _xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     return np.asarray(q)[..., [3, 0, 1, 2]]
 
 
+def _time_grid(t_end: float, dt: float) -> np.ndarray:
+    """Sample times 0, dt, ... up to and including ``t_end``."""
+    n = int(np.floor(t_end / dt + 1e-9)) + 1
+    t = np.arange(n) * dt
+    return np.append(t, t_end) if t[-1] < t_end - 1e-9 else t
+
+
+def _continuous_poses(pos: np.ndarray, q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(n, 7) poses from positions and quaternions (wxyz), the quaternions in the
+    hemisphere of ``ref`` at the start and continuous from sample to sample."""
+    q = _align(np.hstack([pos, q]), ref)[:, 3:]
+    for k in range(1, q.shape[0]):
+        if q[k] @ q[k - 1] < 0:
+            q[k] = -q[k]
+    return np.hstack([pos, q / np.linalg.norm(q, axis=1, keepdims=True)])
+
+
 class KeyframeActionModel:
     """HMM over keyframe poses, producing spline trajectories.
 
@@ -409,10 +426,7 @@ class KeyframeActionModel:
             raise ValueError(f"dwell must be >= 0, got {dwell}")
         if dwell > 0:
             return self._interpolate_dwelling(t_keys, keys, dt, states, float(dwell))
-        n = int(np.floor(t_keys[-1] / dt + 1e-9)) + 1
-        t = np.arange(n) * dt
-        if t[-1] < t_keys[-1] - 1e-9:
-            t = np.append(t, t_keys[-1])
+        t = _time_grid(t_keys[-1], dt)
         pos = CubicSpline(t_keys, keys[:, :3], bc_type="clamped")(t)
         rot = Rotation.from_quat(_wxyz_to_xyzw(keys[:, 3:]))
         if self.orientation_interp == "spline":
@@ -422,11 +436,7 @@ class KeyframeActionModel:
         else:
             raise ValueError("orientation_interp must be 'spline' or 'slerp'")
         # Keep the hemisphere continuous and matching the keyframes.
-        q = _align(np.hstack([pos, q]), keys[0, 3:])[:, 3:]
-        for k in range(1, q.shape[0]):
-            if q[k] @ q[k - 1] < 0:
-                q[k] = -q[k]
-        poses = np.hstack([pos, q / np.linalg.norm(q, axis=1, keepdims=True)])
+        poses = _continuous_poses(pos, q, keys[0, 3:])
         st = np.arange(keys.shape[0]) if states is None else np.asarray(states)
         return KeyframeTrajectory(t, poses, t_keys, keys, st)
 
@@ -445,17 +455,10 @@ class KeyframeActionModel:
         leave = t_keys + shift
         knots = np.concatenate([[arrive[0]], np.ravel(np.c_[arrive[1:], leave[1:]])])
         knot_keys = np.concatenate([keys[:1], np.repeat(keys[1:], 2, axis=0)])
-        n = int(np.floor(knots[-1] / dt + 1e-9)) + 1
-        t = np.arange(n) * dt
-        if t[-1] < knots[-1] - 1e-9:
-            t = np.append(t, knots[-1])
+        t = _time_grid(knots[-1], dt)
         pos = PchipInterpolator(knots, knot_keys[:, :3])(t)
         rot = Rotation.from_quat(_wxyz_to_xyzw(knot_keys[:, 3:]))
         q = _xyzw_to_wxyz(Slerp(knots, rot)(t).as_quat())
-        q = _align(np.hstack([pos, q]), keys[0, 3:])[:, 3:]
-        for i in range(1, q.shape[0]):
-            if q[i] @ q[i - 1] < 0:
-                q[i] = -q[i]
-        poses = np.hstack([pos, q / np.linalg.norm(q, axis=1, keepdims=True)])
+        poses = _continuous_poses(pos, q, keys[0, 3:])
         st = np.arange(k) if states is None else np.asarray(states)
         return KeyframeTrajectory(t, poses, leave, keys, st)
