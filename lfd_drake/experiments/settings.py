@@ -355,7 +355,7 @@ class RlSettings:
     #: The mean: over a stored set of box1 open keyframe rollouts the sum ranked
     #: successes below failures (ROC AUC 0.37-0.39: it grows with the number of
     #: generated keyframes), the mean at 0.92 / 1.00 (mid-motion / resting
-    #: keyframes), box1 close 0.98 / 0.99 (docs/experiments/keyframe_returns.md).
+    #: keyframes), box1 close 0.98 / 0.99 (docs/experiments/rl.md, keyframe returns).
     keyframe_return: str = _opt(
         "mean",
         "keyframe mode's return from the keyframes' rewards",

@@ -332,12 +332,14 @@ class GoalHMM:
         at 2-2.5x the speed; where it underflows the fit is redone in log space.
         Scoring always uses log space (an order-reversed demo's likelihood
         underflows the scaled pass)."""
-        limits = (
-            threadpool_limits(limits=self.n_threads)
-            if self.n_threads is not None
-            else contextlib.nullcontext()
-        )
         for implementation in ("scaling", "log"):
+            # A fresh context per fit: threadpool_limits applies its limits when
+            # made, so a second `with` on the same one would not limit the refit.
+            limits = (
+                threadpool_limits(limits=self.n_threads)
+                if self.n_threads is not None
+                else contextlib.nullcontext()
+            )
             hmm = FlooredGaussianHMM(
                 n_components=n,
                 covariance_type="diag",
