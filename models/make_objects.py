@@ -1,9 +1,11 @@
-"""Writes the SDF models of sqr1 (square box), oct1 (octagonal box) and drawer.
+"""Writes the SDF models of sqr1 (square box), oct1 (octagonal box), drawer and the
+Pour skill's bowl, ladle and pasta.
 
 Run from the repository root: ``python models/make_objects.py``. The files are
 generated so their numbers stay consistent with the geometry tables in
-``lfd_drake/sim/scripted.py`` (``OBJECT_GEOMETRY``, ``DRAWER_GEOMETRY``), which the
-tests check against the parsed models. Every shape is an SDF ``<box>`` or ``<sphere>``
+``lfd_drake/sim/scripted.py`` (``OBJECT_GEOMETRY``, ``DRAWER_GEOMETRY``) and
+``lfd_drake/sim/pour.py`` (``CONTAINER_GEOMETRY``, ``LADLE``), which the tests check
+against the parsed models. Every shape is an SDF ``<box>`` or ``<sphere>``
 (the octagon is built from rotated boxes: four F x s strips at 0/45/90/135 deg
 cover a regular octagon of width F across flats and side s = F tan(22.5 deg)
 exactly).
@@ -291,6 +293,138 @@ def drawer(name: str = "drawer") -> str:
     return s + _FOOTER
 
 
+#: Bowl numbers (mirrored by lfd_drake.sim.pour.CONTAINER_GEOMETRY["bowl"]).
+BOWL = dict(floor_radius=0.065, wall_length=0.07, tilt_deg=30.0, segments=16)
+
+
+def bowl(name: str = "bowl") -> str:
+    """A rigid round bowl (0.4 kg) on 5 mm feet: a floor disc and 16 wall segments
+    leaning out 30 deg, 0.13 m across the floor, 0.20 m across the rim, rim 0.07 m
+    above the table."""
+    b = BOWL
+    r0, h, tilt, n = b["floor_radius"], b["wall_length"], b["tilt_deg"], b["segments"]
+    t = math.radians(tilt)
+    floor_z = 0.005 + 0.004
+    r_top = r0 + h * math.sin(t)
+    seg = 2 * math.pi * r_top / n + 0.003  # overlapping at the rim
+    colour = "0.80 0.36 0.26 1"
+    s = _header(
+        name,
+        f"a rigid round bowl: floor disc of radius {r0} m on 5 mm feet, {n} wall "
+        f"segments {h} m long leaning out {tilt:g} deg (rim radius {r_top:.3f} m, "
+        f"rim {floor_z + h * math.cos(t):.3f} m above the table).",
+    )
+    s += '    <link name="base">\n'
+    s += inertial(0.4, (0, 0, 0.03), (2 * r_top, 2 * r_top, 0.06))
+    disc = (
+        f"<geometry><cylinder><radius>{r0 + 0.004:.4f}</radius>"
+        "<length>0.008</length></cylinder></geometry>"
+    )
+    for tag in ("visual", "collision"):
+        s += f'      <{tag} name="floor_{tag}">\n'
+        s += f"        <pose>0 0 {floor_z:.4f} 0 0 0</pose>\n        {disc}\n"
+        if tag == "visual":
+            s += f"        <material><diffuse>{colour}</diffuse></material>\n"
+        else:
+            s += _PROXIMITY.format(mu=0.6)
+        s += f"      </{tag}>\n"
+    rc = r0 + h / 2 * math.sin(t)
+    zc = floor_z + 0.004 + h / 2 * math.cos(t)
+    dims = f"0.0060 {seg:.4f} {h:.4f}"
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        pose = (
+            f"{rc * math.cos(a):.4f} {rc * math.sin(a):.4f} {zc:.4f} 0 {t:.6f} {a:.6f}"
+        )
+        geo = f"<geometry><box><size>{dims}</size></box></geometry>"
+        s += f'      <visual name="wall{k}_visual">\n        <pose>{pose}</pose>\n'
+        s += (
+            f"        {geo}\n        <material><diffuse>{colour}</diffuse></material>\n"
+        )
+        s += "      </visual>\n"
+        s += (
+            f'      <collision name="wall{k}_collision">\n        <pose>{pose}</pose>\n'
+        )
+        s += f"        {geo}\n" + _PROXIMITY.format(mu=0.6) + "      </collision>\n"
+    q = 0.045
+    s += feet([(q, q), (q, -q), (-q, q), (-q, -q)])
+    s += "    </link>\n"
+    return s + _FOOTER
+
+
+#: Ladle numbers (mirrored by lfd_drake.sim.pour.LADLE): the cup's centre in the
+#: grip frame G, its inner size and wall height [m].
+LADLE_CUP = dict(x=0.15, z=-0.04, inner=0.10, wall=0.004, height=0.05)
+
+
+def ladle(name: str = "ladle") -> str:
+    """A ladle (0.15 kg): a square open cup on a handle. Body ``ladle`` has its
+    frame G at the grip point (welded at the hand's TCP, ``models/ladle.dmd.yaml``),
+    the handle along G's +x (out of the fingers), the cup opening toward G's +z.
+    Only the cup collides (the handle passes between the fingers)."""
+    c = LADLE_CUP
+    x, z, w, T2, hgt = c["x"], c["z"], c["inner"], c["wall"], c["height"]
+    steel, handle = "0.72 0.73 0.76 1", "0.25 0.25 0.27 1"
+    s = _header(
+        name,
+        f"a ladle: an open square cup {w} m inside, walls {hgt} m high, centred "
+        f"{x} m along the handle and {-z} m below the grip point (frame G, the "
+        "hand's TCP); the handle has no collision geometry.",
+    )
+    s += '    <link name="ladle">\n'
+    s += inertial(0.15, (x, 0, z + hgt / 2), (w, w, hgt))
+    s += box("floor", (x, 0, z - T2 / 2), (w + 2 * T2, w + 2 * T2, T2), steel)
+    zc = z + hgt / 2
+    o = w / 2 + T2 / 2
+    s += box("wall_far", (x + o, 0, zc), (T2, w + 2 * T2, hgt), steel)
+    s += box("wall_near", (x - o, 0, zc), (T2, w + 2 * T2, hgt), steel)
+    s += box("wall_left", (x, o, zc), (w, T2, hgt), steel)
+    s += box("wall_right", (x, -o, zc), (w, T2, hgt), steel)
+    x1, z1 = x - o, z + hgt  # the handle meets the near wall's top
+    length = math.hypot(x1, z1)
+    pitch = math.atan2(-z1, x1)  # positive: the far end lower
+    s += (
+        '      <visual name="handle_visual">\n'
+        f"        <pose>{x1 / 2:.4f} 0 {z1 / 2:.4f} 0 {pitch:.6f} 0</pose>\n"
+        "        <geometry><box>"
+        f"<size>{length:.4f} 0.012 0.008</size></box></geometry>\n"
+        f"        <material><diffuse>{handle}</diffuse></material>\n"
+        "      </visual>\n"
+    )
+    s += "    </link>\n"
+    return s + _FOOTER
+
+
+#: Pasta numbers (the radius is mirrored by PiecesConfig.radius in
+#: lfd_drake/sim/scenario.py).
+PASTA = dict(count=30, radius=0.01, mass=0.003)
+
+
+def pasta(name: str = "pasta") -> str:
+    """``count`` pasta pieces: free spheres of radius 1 cm and 3 g, bodies
+    ``piece0`` ... (spheres are stable at the station's 4 ms step, capsules of the
+    same mass are not; docs/experiments/pour.md)."""
+    p = PASTA
+    n, r, m = p["count"], p["radius"], p["mass"]
+    i = 2.0 / 5.0 * m * r * r
+    colour = "0.96 0.82 0.40 1"
+    geo = f"<geometry><sphere><radius>{r}</radius></sphere></geometry>"
+    s = _header(name, f"{n} pasta pieces: free spheres of radius {r} m, {m} kg each.")
+    for k in range(n):
+        s += f'    <link name="piece{k}">\n'
+        s += (
+            f"      <inertial><mass>{m}</mass><inertia><ixx>{i:.3e}</ixx>"
+            f"<iyy>{i:.3e}</iyy><izz>{i:.3e}</izz><ixy>0</ixy><ixz>0</ixz>"
+            "<iyz>0</iyz></inertia></inertial>\n"
+        )
+        s += f'      <visual name="visual">{geo}\n'
+        s += f"        <material><diffuse>{colour}</diffuse></material></visual>\n"
+        s += '      <collision name="collision">\n' + f"        {geo}\n"
+        s += _PROXIMITY.format(mu=0.5) + "      </collision>\n"
+        s += "    </link>\n"
+    return s + _FOOTER
+
+
 def main() -> None:
     files = {
         "sqr1.sdf": square_box(
@@ -300,6 +434,9 @@ def main() -> None:
             "oct1", 0.22, 0.11, "0.36 0.58 0.38 1", "0.44 0.66 0.46 1"
         ),
         "drawer.sdf": drawer(),
+        "bowl.sdf": bowl(),
+        "ladle.sdf": ladle(),
+        "pasta.sdf": pasta(),
     }
     for name, text in files.items():
         (HERE / name).write_text(text)

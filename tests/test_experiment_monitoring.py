@@ -256,7 +256,11 @@ def test_summary_has_table_6_1_layout(base_run):
         for mode in ("keyframe", "continuous"):
             cell = summary["table_6_1"][m][mode]
             for thr in ("normal", "optimal"):
-                assert set(cell[thr]) == {"mean", "std", "n_tasks", "n_seeds"}
+                keys = {"mean", "std", "n_tasks", "n_seeds"}
+                if m == "pca":  # against ours; 2 seeds are too few for a test
+                    keys |= {"p", "p_against"}
+                    assert cell[thr]["p"] is None and cell[thr]["p_against"] == "ours"
+                assert set(cell[thr]) == keys
                 assert cell[thr]["n_tasks"] == 1 and cell[thr]["n_seeds"] == 2
                 assert 0.0 <= cell[thr]["mean"] <= 1.0
             assert cell["optimal"]["mean"] >= cell["normal"]["mean"] - 1e-12
@@ -427,6 +431,20 @@ def test_ablation_and_latent_figures(data_dir, tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _untested(cells: dict) -> dict:
+    """A method's Table 6.1 cells without the paired test against ours (a run of
+    that method alone has none)."""
+    return {
+        mode: {
+            k: {f: v for f, v in c.items() if f not in ("p", "p_against")}
+            if isinstance(c, dict)
+            else c
+            for k, c in cell.items()
+        }
+        for mode, cell in cells.items()
+    }
+
+
 def test_cli_json(base_run, data_dir, tmp_path, capsys):
     out0, summary0 = base_run
     out = tmp_path / "cli"
@@ -443,7 +461,10 @@ def test_cli_json(base_run, data_dir, tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     assert printed["methods"] == ["pca"]
     assert printed["run"]["skipped"] == 4 and printed["run"]["computed"] == 0
-    assert printed["table_6_1"]["pca"] == summary0["table_6_1"]["pca"]
+
+    # The same cells; alone, pca is its own reference: no test against ours.
+    assert printed["table_6_1"]["pca"] == _untested(summary0["table_6_1"]["pca"])
+    assert "p" in summary0["table_6_1"]["pca"]["keyframe"]["normal"]
 
 
 # --------------------------------------------------------------------------- kinds
@@ -672,7 +693,7 @@ def test_cli_apart_kinds(kind_runs, kind_data, tmp_path, capsys):
     assert main([*argv, "--apart-kinds", ""]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["run"]["skipped"] == 3 and printed["apart_kinds"] == []
-    assert printed["table_6_1"]["pca"] == mixed["table_6_1"]["pca"]
+    assert printed["table_6_1"]["pca"] == _untested(mixed["table_6_1"]["pca"])
     assert MonitoringSettings().apart_kinds == (
         "close/pushed_box",
         "dragged",
@@ -701,3 +722,47 @@ def test_apart_entries_name_a_kind_of_one_skill_or_of_every_skill():
     assert partition_near_misses(kinds, APART_KINDS, "open") == ([0, 1, 2, 3], [])
     assert partition_near_misses(kinds, APART_KINDS, "close") == ([0, 2], [1, 3])
     assert partition_near_misses(kinds, ("pushed_box",), "open") == ([0, 2], [1, 3])
+
+
+def test_table_6_1_has_the_paired_t_test_against_the_first_method():
+    from scipy import stats
+
+    from lfd_drake.experiments.monitoring_report import summarize_results
+
+    rng = np.random.default_rng(0)
+    tasks = [
+        {"task": t, "mode": "keyframe"} for t in ("a_open_keyframe", "b_open_keyframe")
+    ]
+    acc = {
+        (t["task"], m, s): float(rng.uniform(0.7, 1.0))
+        for t in tasks
+        for m in ("ours", "pca")
+        for s in range(5)
+    }
+    records = [
+        {"task": t, "method": m, "seed": s, "accuracy": a, "optimal_accuracy": a}
+        for (t, m, s), a in acc.items()
+    ]
+    # A seed with one task only is left out of the test (and a failed job).
+    records.append(
+        {
+            "task": "a_open_keyframe",
+            "method": "pca",
+            "seed": 9,
+            "accuracy": 0.1,
+            "optimal_accuracy": 0.1,
+        }
+    )
+    records.append(
+        {"task": "b_open_keyframe", "method": "pca", "seed": 3, "error": "boom"}
+    )
+    summary = summarize_results(records, tasks, ["ours", "pca"], [0, 1, 2, 3, 4, 9])
+    cell = summary["table_6_1"]["pca"]["keyframe"]["normal"]
+    per_seed = {
+        m: [np.mean([acc[(t["task"], m, s)] for t in tasks]) for s in range(5)]
+        for m in ("ours", "pca")
+    }
+    expected = stats.ttest_rel(per_seed["ours"], per_seed["pca"]).pvalue
+    assert cell["p"] == pytest.approx(expected, rel=1e-12)
+    assert "p" not in summary["table_6_1"]["ours"]["keyframe"]["normal"]
+    assert f"(p {expected:.2g})" in format_tables(summary)

@@ -417,3 +417,16 @@ def test_hand_down_trajectory_continuity_with_reference():
     assert jumps_ref < 0.02
     Q = op.make_quaternions_continuous(op.pose_to_action(X)[:, 3:])
     assert np.abs(np.diff(Q, axis=0)).max() < 0.02
+
+
+@pytest.mark.parametrize("arc_deg", [360.0, 120.0])
+def test_fit_circle_finds_the_centre_from_a_partial_noisy_rim(arc_deg):
+    rng = np.random.default_rng(4)
+    a = np.radians(rng.uniform(-arc_deg / 2, arc_deg / 2, 400) + 30.0)
+    r = 0.10 + rng.normal(0.0, 0.002, a.size)
+    centre = np.array([0.52, -0.03])
+    P = centre + np.column_stack([r * np.cos(a), r * np.sin(a)])
+    np.testing.assert_allclose(op.fit_circle(P, 0.10), centre, atol=0.002)
+    # The centroid of a partial arc is far off: the fit is what finds the centre.
+    if arc_deg < 180:
+        assert np.linalg.norm(P.mean(axis=0) - centre) > 0.05

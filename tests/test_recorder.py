@@ -204,7 +204,12 @@ def test_dataset_spec_errors_name_the_file_and_field(tmp_path):
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("sets:\n- {object: box1, skill: pour, mode: keyframe}\n")
-    with pytest.raises(ValueError, match=r"bad.yaml: sets\[0\].skill"):
+    with pytest.raises(
+        ValueError, match=r"bad.yaml: sets\[0\].skill 'pour': box1 cannot be poured"
+    ):
+        LoadRecordableSpec(bad)
+    bad.write_text("sets:\n- {object: bowl, skill: flip, mode: keyframe}\n")
+    with pytest.raises(ValueError, match=r"bad.yaml: sets\[0\].skill: 'flip'"):
         LoadRecordableSpec(bad)
     bad.write_text("sets:\n- {object: box1, skill: open, mode: keyframe, extra: 1}\n")
     with pytest.raises(ValueError, match="bad.yaml.*extra"):

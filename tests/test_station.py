@@ -98,6 +98,13 @@ def test_home_pose_has_no_self_collision(box1_scenario):
 def test_every_directive_fragment_parses(dmd):
     plant, parser = _parser()
     directives = LoadModelDirectives(str(dmd))
+    if any(
+        d.add_weld and d.add_weld.parent.startswith("panda::")
+        for d in directives.directives
+    ):
+        # A tool fragment (the ladle) is welded to the robot: add the robot first.
+        robot = LoadModelDirectives(str(models_dir() / "panda.dmd.yaml"))
+        ProcessModelDirectives(robot, plant, parser)
     added = ProcessModelDirectives(directives, plant, parser)
     plant.Finalize()
     assert len(added) >= 1
@@ -157,12 +164,16 @@ def test_every_scenario_builds_and_simulates_one_second(path):
     for obj in scenario.objects:
         opening0, p0 = start[obj.name]
         opening, p = objects()[obj.name]
-        assert opening0 == pytest.approx(obj.initial_opening, abs=1e-9)
-        if obj.initial_opening == 0.0:
+        if obj.kind == "container":
+            # Nothing poured yet (at home the ladle hangs down and spills beside).
+            assert opening0 == 0.0 and opening == 0.0, (obj.name, opening)
+        elif obj.initial_opening == 0.0:
             # Nothing touched it: a closed lid (or drawer) stays closed.
+            assert opening0 == pytest.approx(obj.initial_opening, abs=1e-9)
             assert abs(opening) < 0.01, (obj.name, opening)
         else:
             # A lid opened below vertical falls toward closed under gravity.
+            assert opening0 == pytest.approx(obj.initial_opening, abs=1e-9)
             assert obj.kind == "hinged_lid" and obj.initial_opening < np.pi / 2
             assert 0.0 <= opening < obj.initial_opening - 0.1, (obj.name, opening)
         # The object only settles on the table: it does not move.

@@ -126,6 +126,9 @@ _STYLE_DEFAULTS = dict(
     end_hold=0.8,
     drawer_open_to=(0.11, 0.11),
     drawer_close_to=(-0.003, -0.003),
+    pour_tilt=(2.0, 2.0),
+    pour_clearance=(0.06, 0.06),
+    pour_aim=(0.0, 0.01),
 )
 _STYLE_VALUES = {
     "careful": dict(
@@ -149,6 +152,9 @@ _STYLE_VALUES = {
         marks_retreat=True,
         drawer_open_to=(0.10, 0.12),
         drawer_close_to=(-0.004, -0.002),
+        pour_tilt=(2.0, 2.2),
+        pour_clearance=(0.04, 0.06),
+        pour_aim=(0.0, 0.008),
     ),
     "quick": dict(
         description="fast, few waypoints and few keyframes, barely pauses",
@@ -171,6 +177,9 @@ _STYLE_VALUES = {
         end_hold=0.6,
         drawer_open_to=(0.09, 0.12),
         drawer_close_to=(-0.006, 0.0),
+        pour_tilt=(1.9, 2.3),
+        pour_clearance=(0.05, 0.08),
+        pour_aim=(0.0, 0.015),
     ),
     "sloppy": dict(
         description="imprecise contact, wobbly approach, a few mm of hand jitter",
@@ -195,6 +204,9 @@ _STYLE_VALUES = {
         marks_approach=False,
         drawer_open_to=(0.09, 0.125),
         drawer_close_to=(-0.008, 0.0),
+        pour_tilt=(1.85, 2.3),
+        pour_clearance=(0.04, 0.09),
+        pour_aim=(0.0, 0.025),
     ),
     "hesitant": dict(
         description="slow, long pauses at contact and mid-sweep",
@@ -219,6 +231,9 @@ _STYLE_VALUES = {
         marks_approach=True,
         drawer_open_to=(0.095, 0.115),
         drawer_close_to=(-0.005, -0.001),
+        pour_tilt=(1.9, 2.1),
+        pour_clearance=(0.04, 0.07),
+        pour_aim=(0.0, 0.012),
     ),
 }
 

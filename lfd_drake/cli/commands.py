@@ -191,7 +191,7 @@ def _recording(p: argparse.ArgumentParser, out_help: str | None) -> None:
 def _record(p: argparse.ArgumentParser) -> None:
     """record simulated demonstrations (positives and near-misses)"""
     p.add_argument("--object", default="box1", help="comma-separated, e.g. box1,box2")
-    p.add_argument("--skill", default="open", help="open, close or open,close")
+    p.add_argument("--skill", default="open", help="open, close, pour or open,close")
     p.add_argument(
         "--mode",
         default="keyframe",

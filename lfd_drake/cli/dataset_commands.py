@@ -21,12 +21,17 @@ from lfd_drake.data.format import DatasetFileError
 from lfd_drake.data.plots import plot_lid_angles
 from lfd_drake.data.summary import format_summary_table, summarize
 from lfd_drake.data.verify import verify_dataset
-from lfd_drake.demos.build import BuildDataset
+from lfd_drake.demos.build import (
+    RECORDABLE_SKILLS,
+    BuildDataset,
+    CheckSkillObject,
+    SkillObjects,
+)
 from lfd_drake.demos.outcome import SuccessThreshold
 from lfd_drake.demos.recorder import MakeJobs, RecordSet
 from lfd_drake.experiments.settings import MODES, Execution
 from lfd_drake.resources import dataset_spec_file
-from lfd_drake.sim.scripted import DRAWER_GEOMETRY, OBJECT_GEOMETRY
+from lfd_drake.sim.scripted import DRAWER_GEOMETRY
 from lfd_drake.tools.features import compute_dataset_features
 
 __all__ = [
@@ -71,10 +76,13 @@ def record_main(args: argparse.Namespace) -> int:
     records every object x skill x mode set (:func:`RecordSet`), prints the counts
     as JSON; returns 1 when some demo failed. Every option is checked before
     anything is written."""
-    objects_known = sorted([*OBJECT_GEOMETRY, *DRAWER_GEOMETRY])
+    skills = _list_option(args, "skill", list(RECORDABLE_SKILLS))
+    objects_known = sorted({o for s in RECORDABLE_SKILLS for o in SkillObjects(s)})
     modes = _list_option(args, "mode", list(MODES))
     objects = _list_option(args, "object", objects_known)
-    skills = _list_option(args, "skill", ["open", "close"])
+    for obj in objects:
+        for skill in skills:
+            CheckSkillObject(skill, obj, f"--skill {skill} --object {obj}")
     jobs = []
     for obj in objects:
         for skill in skills:

@@ -41,7 +41,7 @@ class SetSpec:
     rate: float = 10.0
     #: Points of the segmented cloud stored per frame (0: none).
     cloud_points: int = 0
-    #: Scenario file; empty: ``diagrams/{object}.scenario.yaml``.
+    #: Scenario file; empty: :func:`default_scenario`.
     scenario: str = ""
 
 
@@ -98,7 +98,9 @@ def LoadDatasetSpec(
                 raise ValueError(f"{where}.{name}: must be >= 0")
         if not s.rate > 0:
             raise ValueError(f"{where}.rate: must be > 0, got {s.rate}")
-        scenario = Path(s.scenario) if s.scenario else default_scenario(s.object)
+        scenario = (
+            Path(s.scenario) if s.scenario else default_scenario(s.object, s.skill)
+        )
         if not scenario.exists():
             raise ValueError(f"{where}: scenario file {scenario} not found")
         key = (s.object, s.skill, s.mode)
@@ -108,8 +110,15 @@ def LoadDatasetSpec(
     return spec
 
 
-def default_scenario(object_name: str) -> Path:
-    """The scenario of a set that names none: ``diagrams/{object}.scenario.yaml``."""
+def default_scenario(object_name: str, skill: str | None = None) -> Path:
+    """The scenario of a set that names none:
+    ``diagrams/{object}_{skill}.scenario.yaml`` where the skill has its own
+    (``oct1_pour``: the lid open, the ladle held), else
+    ``diagrams/{object}.scenario.yaml``."""
+    if skill:
+        own = diagrams_dir() / f"{object_name}_{skill}.scenario.yaml"
+        if own.exists():
+            return own
     return diagrams_dir() / f"{object_name}.scenario.yaml"
 
 

@@ -21,28 +21,56 @@ from lfd_drake.demos.recorder import MakeJobs, RecordJob, RecordSet
 from lfd_drake.demos.styles import TEACHER_STYLES
 from lfd_drake.execution import choose_backend
 from lfd_drake.fileio import atomic_write_text
+from lfd_drake.sim.pour import CONTAINER_GEOMETRY
+from lfd_drake.sim.scripted import DRAWER_GEOMETRY, OBJECT_GEOMETRY
 
 __all__ = [
     "DEFINITION_FILE",
     "RECORDABLE_SKILLS",
     "BuildDataset",
+    "CheckSkillObject",
     "JobsFromSpec",
     "LoadRecordableSpec",
+    "SkillObjects",
 ]
 
 #: The skills the recorder records (those with near-miss kinds), sorted.
-RECORDABLE_SKILLS = tuple(sorted(NEAR_MISS_KINDS))
+RECORDABLE_SKILLS = tuple(sorted([*NEAR_MISS_KINDS, "pour"]))
 #: Name of the copy of the definition kept in the dataset directory.
 DEFINITION_FILE = "dataset.yaml"
 
 
+def SkillObjects(skill: str) -> list[str]:
+    """The objects ``skill`` can be recorded on: a container for ``pour``, a
+    hinged lid or a drawer for ``open`` / ``close``."""
+    if skill == "pour":
+        return sorted(CONTAINER_GEOMETRY)
+    return sorted([*OBJECT_GEOMETRY, *DRAWER_GEOMETRY])
+
+
+def CheckSkillObject(skill: str, object_name: str, where: str) -> None:
+    """Raises ValueError (prefixed by ``where``) unless ``object_name`` can be
+    recorded with ``skill``."""
+    known = SkillObjects(skill)
+    if object_name not in known:
+        what = "poured into" if skill == "pour" else f"{skill}ed"
+        raise ValueError(
+            f"{where}: {object_name} cannot be {what}; {skill} objects: "
+            f"{', '.join(known)}"
+        )
+
+
 def LoadRecordableSpec(filename: str | os.PathLike[str]) -> DatasetSpec:
     """:func:`~lfd_drake.data.spec.LoadDatasetSpec` checked against the recorder:
-    skills of :data:`RECORDABLE_SKILLS`, at most as many teachers as there are
-    teacher styles. Raises ValueError naming the file and the offending field."""
-    return LoadDatasetSpec(
+    skills of :data:`RECORDABLE_SKILLS` on objects that have them
+    (:func:`CheckSkillObject`), at most as many teachers as there are teacher
+    styles. Raises ValueError naming the file and the offending field."""
+    spec = LoadDatasetSpec(
         filename, skills=RECORDABLE_SKILLS, max_teachers=len(TEACHER_STYLES)
     )
+    for i, s in enumerate(spec.sets):
+        CheckSkillObject(s.skill, s.object, f"{filename}: sets[{i}].skill '{s.skill}'")
+    return spec
 
 
 def JobsFromSpec(

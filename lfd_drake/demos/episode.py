@@ -23,6 +23,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from lfd_drake.perception.geometry import resample_points
 from lfd_drake.perception.pose import to_object_frame
 from lfd_drake.perception.systems import AddPerceptionChain
+from lfd_drake.sim.pour import ContainerGeometryOf, PourPathParams, pour_path
 from lfd_drake.sim.replay import AddTrajectoryLogger, TrajectoryLog
 from lfd_drake.sim.scenario import Scenario
 from lfd_drake.sim.scripted import (
@@ -331,15 +332,20 @@ class EpisodeRunner:
         skill: str,
         *,
         rng: np.random.Generator,
-        params: LidPathParams | None = None,
+        params: LidPathParams | PourPathParams | None = None,
         **kwargs,
     ) -> EpisodeResult:
-        """The scripted (no learning) open/close path of ``object_name``."""
-        if skill not in ("open", "close"):
-            raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-        start_opening = StartOpening(object_name, skill)
-        X_WO = self.Reset(rng, {object_name: start_opening})
-        path = object_path(GeometryOf(object_name), skill, params)
+        """The scripted (no learning) open / close path of ``object_name``, or
+        the pour into it (:func:`~lfd_drake.sim.pour.pour_path`)."""
+        if skill == "pour":
+            X_WO = self.Reset(rng)
+            path = pour_path(ContainerGeometryOf(object_name), params)
+        elif skill in ("open", "close"):
+            start_opening = StartOpening(object_name, skill)
+            X_WO = self.Reset(rng, {object_name: start_opening})
+            path = object_path(GeometryOf(object_name), skill, params)
+        else:
+            raise ValueError(f"skill must be 'open', 'close' or 'pour', got '{skill}'")
         times, poses_O, names = path.as_tuple()
         meta = {"object": object_name, "skill": skill, "phases": names}
         meta.update(kwargs.pop("metadata", {}) or {})

@@ -14,6 +14,8 @@ the lid's edge, the teacher stops short, or the box is shoved. A drawer has its 
 kinds (:data:`DRAWER_NEAR_MISS_KINDS`, picked by :func:`NearMissKinds`): pulled only
 part way, the finger slipping up off the handle, or pulled past the stop dragging
 the cabinet; pushed part way, slipping over the handle, or shoving the cabinet back.
+A pour (:data:`POUR_NEAR_MISS_KINDS`) spills beside the rim, tips too little, tips
+too early, or tips and levels again too fast for the pasta to leave the ladle.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from lfd_drake.demos.plans import PlanDraft
 from lfd_drake.demos.styles import DrawUniform
+from lfd_drake.sim.pour import PourPathParams
 from lfd_drake.sim.scripted import (
     DrawerGeometry,
     GeometryOf,
@@ -368,10 +371,85 @@ DRAWER_NEAR_MISS_KINDS: dict[str, dict[str, NearMissKind]] = {
 }
 
 
+def _pour_spilled_params(p: PourPathParams, rng) -> PourPathParams:
+    """Aimed too far toward the robot: the cup's floor 6-10 cm on O's -x side
+    of the centre (where the tipped cup's opening faces), so the pasta lands just
+    past the rim (measured on the bowl: -0.06 m lands none of it at the end)."""
+    x = -DrawUniform(rng, (0.06, 0.10))
+    return dc.replace(p, offset=(x, DrawUniform(rng, (-0.02, 0.02))))
+
+
+def _pour_too_little_params(p: PourPathParams, rng) -> PourPathParams:
+    """Tipped 1.3-1.45 rad (a full pour: 1.85-2.3): measured on the bowl, 1.4 rad
+    lands 13 % of the pasta, 1.6 rad 90 %."""
+    return dc.replace(p, tilt=DrawUniform(rng, (1.3, 1.45)))
+
+
+def _pour_early_params(p: PourPathParams, rng) -> PourPathParams:
+    """Tipped where the hand starts, 15-20 cm to the side of the rim (measured on
+    the bowl: from 10 cm, 57 % still lands inside; from 15 cm, 3 %)."""
+    return dc.replace(
+        p, early=DrawUniform(rng, (1.8, 2.2)), start_side=DrawUniform(rng, (0.15, 0.2))
+    )
+
+
+def _pour_too_fast_params(p: PourPathParams, rng) -> PourPathParams:
+    """Tipped and brought back level in well under a second: faster than the
+    arm can turn (1.5 rad/s per joint), so the cup barely tips and the pasta
+    stays in it."""
+    return dc.replace(
+        p,
+        t_tilt=DrawUniform(rng, (0.15, 0.25)),
+        t_hold=DrawUniform(rng, (0.05, 0.15)),
+        t_return=DrawUniform(rng, (0.2, 0.3)),
+        tilt_points=1,
+    )
+
+
+#: Near-miss kinds of a pour (progress: the most of the pasta inside at any
+#: time): poured beside the rim, not tipped far enough (most stays in the ladle),
+#: tipped where the hand starts (before it reaches the container), tipped and
+#: levelled again too fast for the pasta to leave. (Pieces that bounce out are not
+#: a kind: the SAP contact model has no restitution, and a fast tip from 24 cm up
+#: lands all of them; docs/experiments/pour.md.)
+POUR_NEAR_MISS_KINDS: dict[str, NearMissKind] = {
+    k.name: k
+    for k in (
+        NearMissKind(
+            "spilled",
+            "pour",
+            "poured beside the container, just past its rim",
+            params=_pour_spilled_params,
+        ),
+        NearMissKind(
+            "too_little",
+            "pour",
+            "ladle not tipped far enough: most of the pasta stays in it",
+            params=_pour_too_little_params,
+        ),
+        NearMissKind(
+            "early",
+            "pour",
+            "ladle tipped before it reaches the container",
+            params=_pour_early_params,
+        ),
+        NearMissKind(
+            "too_fast",
+            "pour",
+            "ladle tipped and levelled again in a rush: the pasta stays in it",
+            params=_pour_too_fast_params,
+        ),
+    )
+}
+
+
 def NearMissKinds(object_name: str, skill: str) -> dict[str, NearMissKind]:
-    """The near-miss kinds of ``skill`` on ``object_name`` (a lid or a drawer)."""
+    """The near-miss kinds of ``skill`` on ``object_name`` (a lid, a drawer, or a
+    container to pour into)."""
+    if skill == "pour":
+        return POUR_NEAR_MISS_KINDS
     if skill not in ("open", "close"):
-        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+        raise ValueError(f"skill must be 'open', 'close' or 'pour', got '{skill}'")
     if isinstance(GeometryOf(object_name), DrawerGeometry):
         return DRAWER_NEAR_MISS_KINDS[skill]
     return NEAR_MISS_KINDS[skill]

@@ -30,6 +30,10 @@ CLOSE_SUCCESS_ANGLE = 0.15
 DRAWER_OPEN_SUCCESS = 0.08
 #: Drawer close success: final opening at most this [m].
 DRAWER_CLOSE_SUCCESS = 0.01
+#: Pour success: at least this fraction of the pasta pieces inside the container
+#: at the end (30 pieces: 24; a scripted pour lands all of them,
+#: docs/experiments/pour.md).
+POUR_SUCCESS_FRACTION = 0.8
 #: A success must leave the box where it was: displacement below this [m].
 MAX_DISPLACEMENT = 0.02
 
@@ -54,19 +58,23 @@ class Outcome:
         return POSITIVE if self.success else NEAR_MISS
 
     def progress(self, skill: str) -> float:
-        """How far the lid [rad] or drawer [m] moved toward the goal at best."""
-        if skill == "open":
+        """How far the lid [rad], drawer [m] or fill fraction moved toward the
+        goal at best."""
+        if skill in ("open", "pour"):
             return self.max_opening - self.start_opening
         return self.start_opening - self.min_opening
 
 
 def SuccessThreshold(skill: str, object_name: str | None = None) -> float:
-    """The final opening a success must pass: above it for ``open``, below it for
-    ``close``. Lids (and ``object_name=None``): :data:`OPEN_SUCCESS_ANGLE` /
-    :data:`CLOSE_SUCCESS_ANGLE` [rad]; drawers: :data:`DRAWER_OPEN_SUCCESS` /
-    :data:`DRAWER_CLOSE_SUCCESS` [m]."""
+    """The final opening a success must pass: above it for ``open`` and
+    ``pour``, below it for ``close``. Lids (and ``object_name=None``):
+    :data:`OPEN_SUCCESS_ANGLE` / :data:`CLOSE_SUCCESS_ANGLE` [rad]; drawers:
+    :data:`DRAWER_OPEN_SUCCESS` / :data:`DRAWER_CLOSE_SUCCESS` [m]; pour: the fill
+    fraction :data:`POUR_SUCCESS_FRACTION` of any container."""
+    if skill == "pour":
+        return POUR_SUCCESS_FRACTION
     if skill not in ("open", "close"):
-        raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
+        raise ValueError(f"skill must be 'open', 'close' or 'pour', got '{skill}'")
     drawer = object_name is not None and isinstance(
         GeometryOf(object_name), DrawerGeometry
     )
@@ -82,11 +90,15 @@ def LabelOutcome(
     object_name: str | None = None,
 ) -> bool:
     """Success by physics: for ``open`` the final opening above
-    :func:`SuccessThreshold` (lids: :data:`OPEN_SUCCESS_ANGLE`), for ``close``
-    below it (lids: :data:`CLOSE_SUCCESS_ANGLE`; a drawer's in metres); and the
-    object moved less than :data:`MAX_DISPLACEMENT`."""
+    :func:`SuccessThreshold` (lids: :data:`OPEN_SUCCESS_ANGLE`), for ``pour`` the
+    fill fraction at least :data:`POUR_SUCCESS_FRACTION`, for ``close`` below it
+    (lids: :data:`CLOSE_SUCCESS_ANGLE`; a drawer's in metres); and the object
+    moved less than :data:`MAX_DISPLACEMENT`."""
     threshold = SuccessThreshold(skill, object_name)
-    ok = final_opening > threshold if skill == "open" else final_opening < threshold
+    if skill == "pour":
+        ok = final_opening >= threshold
+    else:
+        ok = final_opening > threshold if skill == "open" else final_opening < threshold
     return bool(ok and displacement < MAX_DISPLACEMENT)
 
 
@@ -107,26 +119,30 @@ def OutcomeOf(result: EpisodeResult, object_name: str, skill: str) -> Outcome:
 
 def Mismatch(plan: DemoPlan, outcome: Outcome) -> str | None:
     """Why a recording disagrees with its plan's intent, or None when it agrees."""
-    drawer = isinstance(GeometryOf(plan.object_name), DrawerGeometry)
-    what, unit = ("drawer", "m") if drawer else ("lid", "rad")
+    if plan.skill == "pour":
+        what, quantity, unit = "fill", "fill fraction", ""
+    elif isinstance(GeometryOf(plan.object_name), DrawerGeometry):
+        what, quantity, unit = "drawer", "drawer opening", " m"
+    else:
+        what, quantity, unit = "lid", "lid opening", " rad"
     if plan.intent == POSITIVE:
         if outcome.success:
             return None
         return (
-            f"positive failed: final {plan.skill} {what} opening "
-            f"{outcome.final_opening:.3f} {unit}, box moved "
+            f"positive failed: final {plan.skill} {quantity} "
+            f"{outcome.final_opening:.3f}{unit}, box moved "
             f"{outcome.displacement * 100:.1f} cm"
         )
     if outcome.success:
         return (
-            f"near-miss '{plan.kind}' succeeded: final {what} opening "
-            f"{outcome.final_opening:.3f} {unit}"
+            f"near-miss '{plan.kind}' succeeded: final {quantity} "
+            f"{outcome.final_opening:.3f}{unit}"
         )
     need = NearMissKinds(plan.object_name, plan.skill)[plan.kind].min_progress
     got = outcome.progress(plan.skill)
     if got < need:
         return (
-            f"near-miss '{plan.kind}' not close enough: {what} moved {got:.3f} "
+            f"near-miss '{plan.kind}' not close enough: {what} moved {got:.3f}"
             f"{unit} toward the goal, wants {need:.3f}"
         )
     return None

@@ -21,6 +21,7 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 
 from lfd_drake.demos.styles import DrawInteger, TeacherStyle
+from lfd_drake.sim.pour import PourPathParams
 from lfd_drake.sim.scripted import LidPath, LidPathParams, to_world
 
 #: Default rate of a continuous recording [Hz].
@@ -32,9 +33,10 @@ PATH_RATE = 20.0
 POSITIVE = "positive"
 NEAR_MISS = "near_miss"
 
-#: Phases in which the finger follows the lid (it may be marked "during the sweep").
-_ACTION_PHASES = ("sweep", "push", "lift")
-_CONTACT_PHASES = ("contact", "side_contact")
+#: Phases in which the finger follows the lid or the ladle tips (marked "during the
+#: sweep"), and those that begin the action.
+_ACTION_PHASES = ("sweep", "push", "lift", "tilt")
+_CONTACT_PHASES = ("contact", "side_contact", "lower")
 
 
 @dc.dataclass
@@ -61,7 +63,8 @@ class DemoPlan:
     phases: list[str]
     thetas: np.ndarray
     keyframe_indices: list[int]
-    params: LidPathParams
+    #: The drawn path knobs (a pour's are :class:`~lfd_drake.sim.pour.PourPathParams`).
+    params: LidPathParams | PourPathParams
     style: str
     mode: str
     intent: str = POSITIVE

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from lfd_drake.data.format import RECORDING_LOCK, DatasetFileError, Demonstration
+from lfd_drake.data.spec import default_scenario
 from lfd_drake.data.store import DemoSet
 from lfd_drake.demos.episode import EpisodeRunner
 from lfd_drake.demos.near_misses import NearMissKinds
@@ -35,7 +36,6 @@ from lfd_drake.demos.teachers import RecordDemonstration, Teacher
 from lfd_drake.execution import Job, choose_backend, iter_jobs, worker_cache
 from lfd_drake.fileio import exclusive_lock
 from lfd_drake.perception.systems import PCAE_ENV, LoadPcae, PcaeIdentity
-from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 
 #: Delay after a keyframe's waypoint at which perception is sampled [s] (the
@@ -91,9 +91,7 @@ def MakeJobs(
     styles = sorted(TEACHER_STYLES)
     if not 1 <= teachers <= len(styles):
         raise ValueError(f"--teachers must be in 1..{len(styles)}, got {teachers}")
-    scenario_file = scenario_file or str(
-        diagrams_dir() / f"{object_name}.scenario.yaml"
-    )
+    scenario_file = scenario_file or str(default_scenario(object_name, skill))
     kinds = sorted(NearMissKinds(object_name, skill))
     jobs = []
     for label, count in (("positive", positives), ("near_miss", near_misses)):

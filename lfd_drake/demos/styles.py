@@ -86,6 +86,11 @@ class TeacherStyle:
     #: ends (at or below 0: pressed shut against the stop) [m].
     drawer_open_to: Range = _range(0.11)
     drawer_close_to: Range = _range(-0.003)
+    #: Pour: how far the teacher tips the ladle [rad], how high its floor is
+    #: above the rim [m], and how far from the container's centre it aims [m].
+    pour_tilt: Range = _range(2.0)
+    pour_clearance: Range = _range(0.06)
+    pour_aim: Range = _range(0.0, 0.01)
 
     def __post_init__(self) -> None:
         for f in dc.fields(self):

@@ -27,6 +27,9 @@ careful:
   marks_retreat: true
   drawer_open_to: [0.10, 0.12]
   drawer_close_to: [-0.004, -0.002]
+  pour_tilt: [2.0, 2.2]
+  pour_clearance: [0.04, 0.06]
+  pour_aim: [0.0, 0.008]
 
 quick:
   description: fast, few waypoints and few keyframes, barely pauses
@@ -49,6 +52,9 @@ quick:
   end_hold: 0.6
   drawer_open_to: [0.09, 0.12]
   drawer_close_to: [-0.006, 0.0]
+  pour_tilt: [1.9, 2.3]
+  pour_clearance: [0.05, 0.08]
+  pour_aim: [0.0, 0.015]
 
 sloppy:
   description: imprecise contact, wobbly approach, a few mm of hand jitter
@@ -73,6 +79,9 @@ sloppy:
   marks_approach: false
   drawer_open_to: [0.09, 0.125]
   drawer_close_to: [-0.008, 0.0]
+  pour_tilt: [1.85, 2.3]
+  pour_clearance: [0.04, 0.09]
+  pour_aim: [0.0, 0.025]
 
 hesitant:
   description: slow, long pauses at contact and mid-sweep
@@ -97,3 +106,6 @@ hesitant:
   marks_approach: true
   drawer_open_to: [0.095, 0.115]
   drawer_close_to: [-0.005, -0.001]
+  pour_tilt: [1.9, 2.1]
+  pour_clearance: [0.04, 0.07]
+  pour_aim: [0.0, 0.012]

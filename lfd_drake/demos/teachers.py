@@ -61,6 +61,7 @@ from lfd_drake.demos.styles import (
     DrawUniform,
     TeacherStyle,
 )
+from lfd_drake.sim.pour import ContainerGeometryOf, PourPathParams, pour_path
 from lfd_drake.sim.replay import TrajectoryLog
 from lfd_drake.sim.scripted import (
     DrawerGeometry,
@@ -157,6 +158,35 @@ class Teacher:
             retreat_height=DrawUniform(rng, (0.0, 0.03)),
         )
 
+    def DrawPourParams(self, rng: np.random.Generator) -> PourPathParams:
+        """The pour knobs of one nominal demonstration."""
+        s = self.style
+        speed = DrawUniform(rng, s.speed)
+        base = PourPathParams()
+
+        def seconds(t: float) -> float:
+            return t * speed * DrawUniform(rng, (0.9, 1.1))
+
+        aim = DrawUniform(rng, s.pour_aim)
+        angle = rng.uniform(0.0, 2 * np.pi)
+        return PourPathParams(
+            t_approach=seconds(base.t_approach),
+            t_lower=seconds(base.t_lower),
+            t_tilt=seconds(base.t_tilt),
+            t_hold=seconds(base.t_hold) + DrawUniform(rng, s.pause),
+            t_return=seconds(base.t_return),
+            t_retreat=seconds(base.t_retreat),
+            tilt=DrawUniform(rng, s.pour_tilt),
+            clearance=DrawUniform(rng, s.pour_clearance),
+            offset=(
+                base.offset[0] + aim * np.cos(angle),
+                base.offset[1] + aim * np.sin(angle),
+            ),
+            tilt_points=max(2, DrawInteger(rng, s.sweep_points) // 2),
+            start_height=base.start_height + DrawUniform(rng, s.approach_height),
+            start_side=base.start_side * DrawUniform(rng, s.standoff),
+        )
+
     def Plan(
         self,
         object_name: str,
@@ -172,9 +202,10 @@ class Teacher:
         (:func:`~lfd_drake.demos.near_misses.NearMissKinds`);
         ``attempt`` selects the sub-seed (re-draws).
         """
-        if skill not in ("open", "close"):
-            raise ValueError(f"skill must be 'open' or 'close', got '{skill}'")
-        geom = GeometryOf(object_name)
+        if skill not in ("open", "close", "pour"):
+            raise ValueError(f"skill must be 'open', 'close' or 'pour', got '{skill}'")
+        geom = ContainerGeometryOf(object_name) if skill == "pour" else None
+        geom = geom or GeometryOf(object_name)
         near_miss = None
         if kind != POSITIVE:
             kinds = NearMissKinds(object_name, skill)
@@ -188,14 +219,20 @@ class Teacher:
         def rng(stream: str) -> np.random.Generator:
             return self.Rng(object_name, skill, index, attempt, stream)
 
-        params = self.DrawParams(skill, rng("nominal"))
+        if skill == "pour":
+            params = self.DrawPourParams(rng("nominal"))
+        else:
+            params = self.DrawParams(skill, rng("nominal"))
         if isinstance(geom, DrawerGeometry):
             to = s.drawer_open_to if skill == "open" else s.drawer_close_to
             params = dc.replace(params, sweep_to=DrawUniform(rng("drawer"), to))
         kind_rng = rng(f"near_miss:{kind}")
         if near_miss is not None and near_miss.params is not None:
             params = near_miss.params(params, kind_rng)
-        d = PlanDraft.FromPath(object_path(geom, skill, params))
+        if skill == "pour":
+            d = PlanDraft.FromPath(pour_path(geom, params))
+        else:
+            d = PlanDraft.FromPath(object_path(geom, skill, params))
         extras = rng("extras")
         # Hesitation mid-sweep (drawn for every plan so the streams line up).
         hesitate = extras.random() < s.hesitation_prob
@@ -203,7 +240,7 @@ class Teacher:
         where = extras.random()
         if near_miss is not None and near_miss.path is not None:
             near_miss.path(d, geom, params, kind_rng)
-        sweep = d.indices("sweep")
+        sweep = d.indices("sweep", "tilt")
         if hesitate and len(sweep) >= 2:
             d.hold(sweep[int(where * (len(sweep) - 1))], hesitation, "hesitate")
         AddVias(d, extras, DrawInteger(extras, s.extra_waypoints))
@@ -342,12 +379,13 @@ def RecordDemonstration(
     the intent. ``sample_times(plan) -> list of times`` (optional) makes the run
     sample the runner's frames (perception) at those times.
     """
-    start = StartOpening(object_name, skill)
+    # A pour starts from the scenario's own state (the pasta in the ladle).
+    start = None if skill == "pour" else {object_name: StartOpening(object_name, skill)}
     rejected: list[str] = []
     for attempt in range(max_attempts):
         plan = teacher.Plan(object_name, skill, index, kind=kind, attempt=attempt)
         world = teacher.Rng(object_name, skill, index, attempt, "world")
-        X_WO = runner.Reset(world, {object_name: start})
+        X_WO = runner.Reset(world, start)
         result = runner.Run(
             list(plan.path_times),
             plan.path_W(X_WO[object_name]),

@@ -125,6 +125,7 @@ def summarize_results(
             per_task[t][m] = entry
 
     table: dict[str, dict[str, Any]] = {}
+    seed_means: dict[tuple[str, str], dict[str, tuple[set, dict[int, float]]]] = {}
     for m in methods:
         table[m] = {}
         for mode in MODES:
@@ -147,6 +148,12 @@ def summarize_results(
                     "n_tasks": len(mode_tasks),
                     "n_seeds": len(seed_avgs),
                 }
+                complete = {
+                    s: float(np.mean(v))
+                    for s, v in per_seed.items()
+                    if len(v) == len(mode_tasks)
+                }
+                seed_means.setdefault((mode, k), {})[m] = (set(mode_tasks), complete)
             active = [
                 per_task[t][m]["contrastive_active_fraction"]
                 for t in mode_tasks
@@ -154,6 +161,7 @@ def summarize_results(
             ]
             cell["contrastive_active"] = float(np.mean(active)) if active else None
             table[m][mode] = cell
+    _paired_tests(table, seed_means, list(methods))
     return {
         "methods": list(methods),
         "seeds": sorted(seed_set),
@@ -162,6 +170,36 @@ def summarize_results(
         "table_6_1": table,
         "apart": apart_summary(per_task, tasks, methods),
     }
+
+
+def _paired_tests(
+    table: dict[str, dict[str, Any]],
+    seed_means: dict[tuple[str, str], dict[str, tuple[set, dict[int, float]]]],
+    methods: list[str],
+) -> None:
+    """Adds ``p`` to each method's cells but the first's (the reference, ours):
+    the two-sided paired t-test over the seeds both have on every task of the
+    mode, on the seed's task average (None with fewer than 3 such seeds or on
+    other tasks)."""
+    from scipy import stats
+
+    ref = methods[0]
+    for (mode, k), by_method in seed_means.items():
+        if ref not in by_method:
+            continue
+        ref_tasks, ref_means = by_method[ref]
+        for m, (tasks, means) in by_method.items():
+            if m == ref:
+                continue
+            seeds = sorted(set(ref_means) & set(means))
+            p = None
+            if tasks == ref_tasks and len(seeds) >= 3:
+                a = [ref_means[s] for s in seeds]
+                b = [means[s] for s in seeds]
+                same = np.allclose(a, b)  # identical runs: no difference to test
+                p = 1.0 if same else float(stats.ttest_rel(a, b).pvalue)
+            table[m][mode][k]["p"] = p
+            table[m][mode][k]["p_against"] = ref
 
 
 def format_tables(summary: dict[str, Any]) -> str:
@@ -179,11 +217,16 @@ def format_tables(summary: dict[str, Any]) -> str:
         cells = [m]
         for k in ("normal", "optimal"):
             for mode in MODES:
-                cells.append(pct(table.get(m, {}).get(mode, {}).get(k)))
+                cell = table.get(m, {}).get(mode, {}).get(k)
+                text = pct(cell)
+                if cell is not None and cell.get("p") is not None:
+                    text += f" (p {cell['p']:.2g})"
+                cells.append(text)
         rows.append(cells)
     out = [
         "Table 6.1: monitoring accuracy (%) averaged over the tasks of each mode; "
-        f"± std over {n_seeds} seed(s) of the task average",
+        f"± std over {n_seeds} seed(s) of the task average; p: paired t-test over "
+        f"seeds against {methods[0]}",
         *text_grid(rows, 2),
     ]
     active = [

@@ -298,6 +298,28 @@ def object_pose_from_points(
     )
 
 
+def fit_circle(
+    points_xy: np.ndarray, radius: float, iterations: int = 20
+) -> np.ndarray:
+    """The centre of the circle of ``radius`` nearest (least squares) to the
+    points ``(N, 2)``, seen on any arc: Gauss-Newton from the algebraic
+    (Kasa) fit's centre."""
+    P = np.asarray(points_xy, dtype=np.float64)
+    A = np.column_stack([2 * P, np.ones(len(P))])
+    b = np.sum(P * P, axis=1)
+    c = np.linalg.lstsq(A, b, rcond=None)[0][:2]
+    for _ in range(iterations):
+        d = P - c
+        r = np.linalg.norm(d, axis=1)
+        r = np.where(r > 1e-9, r, 1e-9)
+        J = -d / r[:, None]
+        step = np.linalg.lstsq(J, -(r - radius), rcond=None)[0]
+        c = c + step
+        if np.linalg.norm(step) < 1e-7:
+            break
+    return c
+
+
 def to_object_frame(points: np.ndarray, X_WO: np.ndarray) -> np.ndarray:
     """Expresses world points in the object frame: ``p_O = R_WO^T (p_W - p_WO)``."""
     P = as_points(points)

@@ -15,12 +15,14 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram
 
-from lfd_drake.perception.systems import (
-    ObjectPoseEstimator,
-    ObjectSegmenter,
+from lfd_drake.perception.config import (
     PoseConfigFor,
     RobotLabels,
     SegmentationConfigFor,
+)
+from lfd_drake.perception.systems import (
+    ObjectPoseEstimator,
+    ObjectSegmenter,
 )
 from lfd_drake.sim.scenario import LoadScenario, Scenario
 from lfd_drake.sim.station import GetPlant, MakeStation

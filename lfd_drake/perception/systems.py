@@ -16,8 +16,9 @@ raises. Downstream, frames with ``has_observation = 0`` are dropped before learn
 transition-only prediction step for them (it adds nothing to the log-likelihood).
 
 The robot's own points are removed using the label image, restricted to the
-robot's bodies (a robot knows its own shape: rendering its known geometry with
-its labels is the self-filter). The object is then segmented geometrically
+robot's bodies and the tool welded to it (a robot knows its own shape and what it
+holds: rendering its known geometry with its labels is the self-filter). The
+object is then segmented geometrically
 (:func:`lfd_drake.perception.geometry.segment_object`): the other labels are used
 only by tests and benchmarks, never here.
 """
@@ -42,6 +43,13 @@ from pydrake.systems.framework import (
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageLabel16I
 from scipy import ndimage
 
+from lfd_drake.perception.config import (
+    PoseConfig,
+    PoseConfigFor,
+    RobotLabels,
+    SegmentationConfig,
+    SegmentationConfigFor,
+)
 from lfd_drake.perception.geometry import (
     euclidean_cluster_labels,
     inside_xy_hull,
@@ -49,6 +57,7 @@ from lfd_drake.perception.geometry import (
     resample_points,
 )
 from lfd_drake.perception.pose import (
+    fit_circle,
     footprint_height,
     min_area_rectangle,
     object_pose_from_points,
@@ -57,8 +66,6 @@ from lfd_drake.perception.pose import (
     yaw_to_X_WO,
 )
 from lfd_drake.resources import weights_file
-from lfd_drake.sim.scripted import GeometryOf
-from lfd_drake.sim.station import GetPlant
 
 #: The shipped PCAE variants by name (``LoadPcae("task")``, ``--pcae task``):
 #: ``generic`` was pretrained on generic shapes only (none of the task objects, no
@@ -77,60 +84,6 @@ DEFAULT_PCAE_WEIGHTS = PCAE_VARIANTS[DEFAULT_PCAE_VARIANT]
 PCAE_ENV = "LFD_DRAKE_PCAE"
 #: Sign reference for action quaternions: the hand pointing down in O.
 HAND_DOWN_Q = np.array([0.0, 1.0, 0.0, 0.0])
-
-
-@dc.dataclass
-class SegmentationConfig:
-    """Geometric segmentation parameters (world frame, metres)."""
-
-    table_height: float = 0.0
-    table_tolerance: float = 0.01
-    workspace_lower: tuple = (0.15, -0.45, -0.05)
-    workspace_upper: tuple = (1.05, 0.45, 0.70)
-    cluster_radius: float = 0.02
-    min_cluster_points: int = 30
-    #: Fewer object points than this is "no observation".
-    min_object_points: int = 150
-    #: Where the object is expected on the table, and how far from it to look.
-    prior_xy: tuple = (0.5, 0.0)
-    search_radius: float = 0.2
-    #: Pieces split off by the arm's occlusion join within this of the centre.
-    max_object_extent: float = 0.25
-    #: Use every ``pixel_stride``-th row and column of the depth image.
-    pixel_stride: int = 1
-
-
-@dc.dataclass
-class PoseConfig:
-    """Object pose from the segmented cloud (see ``object_pose_from_points``)."""
-
-    table_height: float = 0.0
-    #: Nominal world yaw of O [deg] for the sign of its x axis (lip -> hinge).
-    yaw_prior_deg: float = 90.0
-    #: The body's footprint along O's x (depth) and y (width) [m]. With both, the
-    #: pose is fitted to the known footprint (robust to the arm's occlusion);
-    #: without, the minimum-area rectangle of what is seen is taken as it is.
-    body_depth: float | None = None
-    body_width: float | None = None
-    quantile: float = 0.005
-    #: Where the robot base is (the side of the object it occludes) [m].
-    base_xy: tuple = (0.0, 0.0)
-    #: A visible extent this much short of the known size counts as occluded.
-    occlusion_tolerance: float = 0.01
-    #: Quantile taken as a footprint edge, and how far the closed lid reaches
-    #: behind the hinge-side wall [m].
-    edge_quantile: float = 0.99
-    back_overhang: float = 0.005
-    #: Rotational symmetry of the footprint [deg]: the fitted rectangle's yaw is
-    #: taken modulo this, nearest the prior (90: rectangle; 45: octagon).
-    symmetry_deg: float = 90.0
-    #: When set, the yaw is instead searched within this many degrees of the
-    #: prior (0.5 deg steps) for the smallest bounding box of the footprint: for
-    #: shapes whose occluded footprint's minimum-area rectangle can turn far from
-    #: the true edges (an octagon, a cabinet with the arm in front).
-    yaw_window_deg: float | None = None
-    #: The pose is fitted to at most this many of the cloud's points (strided).
-    max_points: int = 5000
 
 
 def _camera_rays(config: CameraConfig, stride: int) -> np.ndarray:
@@ -258,6 +211,8 @@ class ObjectSegmenter(LeafSystem):
         # Height first (one dot product a point): most pixels are table.
         z_W = self._height_rays(X)[idx] * z[idx] + X[2, 3]
         above = z_W > c.table_height + c.table_tolerance
+        if c.max_object_height is not None:
+            above &= z_W < c.table_height + c.max_object_height
         idx = idx[above]
         p_W = ((self._rays[idx] * z[idx, None]) @ X[:3, :3].T + X[:3, 3]).astype(
             np.float64
@@ -413,6 +368,8 @@ class ObjectPoseEstimator(LeafSystem):
         if len(points) < 3:
             return RigidTransform(), False
         c = self._config
+        if c.round_radius is not None and c.rim_height is not None:
+            return self._fit_round(points)
         if c.body_depth is not None and c.body_width is not None:
             return RigidTransform(self._fit_known_footprint(points)), True
         pose = object_pose_from_points(
@@ -423,6 +380,22 @@ class ObjectPoseEstimator(LeafSystem):
             quantile=c.quantile,
         )
         return RigidTransform(pose.X_WO), True
+
+    def _fit_round(self, points: np.ndarray) -> tuple[RigidTransform, bool]:
+        """A round object's ``X_WO``: the rim circle's centre on the table, the
+        prior's yaw. Invalid when fewer than 20 rim points are seen."""
+        c = self._config
+        P = np.asarray(points, dtype=np.float64)
+        P = P[:: len(P) // c.max_points + 1]
+        z = P[:, 2] - c.table_height
+        rim = P[(z > c.rim_height - 0.012) & (z < c.rim_height + 0.006)][:, :2]
+        if len(rim) < 20:
+            return RigidTransform(), False
+        centre = fit_circle(rim, c.round_radius)
+        yaw = np.radians(c.yaw_prior_deg)
+        return RigidTransform(
+            yaw_to_X_WO(centre[0], centre[1], yaw, c.table_height)
+        ), True
 
     def _fit_known_footprint(self, points: np.ndarray) -> np.ndarray:
         """X_WO (4x4) from the seen footprint and the known body size.
@@ -631,50 +604,6 @@ def LoadPcae(path: str | Path | None = None):
             f"{path}: no PCAE weights; train them with `lfd-drake pretrain-pcae`"
         )
     return PcaeFeatures.from_file(path, encoder_only=True)
-
-
-def RobotLabels(station, robot: str = "panda") -> list[int]:
-    """Render labels of the robot's geometry (for the self-filter)."""
-    plant = GetPlant(station)
-    scene_graph = station.GetSubsystemByName("scene_graph")
-    context = scene_graph.CreateDefaultContext()
-    inspector = scene_graph.get_query_output_port().Eval(context).inspector()
-    labels = []
-    instance = plant.GetModelInstanceByName(robot)
-    for body_index in plant.GetBodyIndices(instance):
-        frame_id = plant.GetBodyFrameIdIfExists(body_index)
-        if frame_id is None:
-            continue
-        for gid in inspector.GetGeometries(frame_id):
-            props = inspector.GetPerceptionProperties(gid)
-            if props is not None and props.HasProperty("label", "id"):
-                labels.append(int(props.GetProperty("label", "id")))
-    return sorted(set(labels))
-
-
-def SegmentationConfigFor(scenario, object_name: str) -> SegmentationConfig:
-    """Segmentation settings with the object's prior position from the scenario."""
-    obj = next(o for o in scenario.objects if o.name == object_name)
-    return SegmentationConfig(
-        prior_xy=(float(np.mean(obj.x_range)), float(np.mean(obj.y_range)))
-    )
-
-
-def PoseConfigFor(scenario, object_name: str) -> PoseConfig:
-    """Pose settings with the object's yaw prior and footprint."""
-    obj = next(o for o in scenario.objects if o.name == object_name)
-    try:
-        geom = GeometryOf(object_name)
-    except ValueError:
-        return PoseConfig(yaw_prior_deg=float(np.mean(obj.yaw_range_deg)))
-    return PoseConfig(
-        yaw_prior_deg=float(np.mean(obj.yaw_range_deg)),
-        body_depth=geom.body_depth,
-        body_width=geom.body_width,
-        back_overhang=geom.back_overhang,
-        symmetry_deg=geom.footprint_symmetry_deg,
-        yaw_window_deg=geom.yaw_window_deg,
-    )
 
 
 @dc.dataclass

@@ -45,7 +45,10 @@ class ObjectConfig:
     """
 
     name: str = ""
-    #: "hinged_lid" (revolute ``outcome_joint``, radians) or "drawer" (prismatic, m).
+    #: "hinged_lid" (revolute ``outcome_joint``, radians), "drawer" (prismatic, m)
+    #: or "container" (its outcome is the fraction of the ``contents`` pieces
+    #: inside it; ``outcome_joint`` empty, or a joint held at ``initial_opening``,
+    #: e.g. oct1's lid open for pouring into it).
     kind: str = "hinged_lid"
     base_body: str = "base"
     outcome_joint: str = "lid_hinge"
@@ -53,13 +56,41 @@ class ObjectConfig:
     x_range: list[float] = dc.field(default_factory=lambda: [0.5, 0.5])
     y_range: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
     yaw_range_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    #: A container's contents: the model instance of the pieces counted, and the
+    #: region of the object frame O that counts as inside: within
+    #: ``interior_radius`` of O's z axis and below ``interior_height`` [m].
+    contents: str = ""
+    interior_radius: float = 0.0
+    interior_height: float = 0.0
 
     @property
     def opening_signal(self) -> str:
-        """The signal of the station's ground-truth opening port
+        """The signal of the station's ground-truth outcome port
         ``{name}.{signal}``: ``lid_angle`` [rad] for a hinged lid, ``opening``
-        [m] for a drawer."""
-        return "lid_angle" if self.kind == "hinged_lid" else "opening"
+        [m] for a drawer, ``fill_fraction`` (0-1) for a container."""
+        return {"hinged_lid": "lid_angle", "drawer": "opening"}.get(
+            self.kind, "fill_fraction"
+        )
+
+
+@dc.dataclass
+class PiecesConfig:
+    """Small free bodies that start in a cup held by the robot (the Pour skill's
+    pasta in the ladle, ``models/ladle.dmd.yaml``): every body of
+    ``model_instance`` is put on a grid above the cup's floor at each robot reset
+    (:func:`lfd_drake.sim.pour.PlacePieces`). Empty ``model_instance``: none."""
+
+    model_instance: str = ""
+    #: The cup: a body of the scenario (``instance::body``), the centre of its
+    #: inner floor in the body's frame, its inner size across (x, y) and the
+    #: height of its walls above the floor [m].
+    cup_body: str = "ladle::ladle"
+    p_BF: list[float] = dc.field(default_factory=lambda: [0.15, 0.0, -0.04])
+    inner_size: list[float] = dc.field(default_factory=lambda: [0.10, 0.10])
+    wall_height: float = 0.05
+    #: Piece radius and grid pitch [m] (pitch > 2 radius: no overlap at start).
+    radius: float = 0.01
+    pitch: float = 0.0215
 
 
 @dc.dataclass
@@ -134,6 +165,7 @@ class Scenario:
     directives: list[ModelDirective] = dc.field(default_factory=list)
     robot: RobotConfig = dc.field(default_factory=RobotConfig)
     objects: list[ObjectConfig] = dc.field(default_factory=list)
+    pieces: PiecesConfig = dc.field(default_factory=PiecesConfig)
     cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)
     depth_noise: DepthNoiseConfig = dc.field(default_factory=DepthNoiseConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
@@ -176,11 +208,20 @@ def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
         if obj.name in names:
             raise ScenarioError(f"{where}: {field}.name '{obj.name}' is repeated")
         names.add(obj.name)
-        if obj.kind not in ("hinged_lid", "drawer"):
+        if obj.kind not in ("hinged_lid", "drawer", "container"):
             raise ScenarioError(
-                f"{where}: {field}.kind must be 'hinged_lid' or 'drawer', "
-                f"got '{obj.kind}'"
+                f"{where}: {field}.kind must be 'hinged_lid', 'drawer' or "
+                f"'container', got '{obj.kind}'"
             )
+        if obj.kind == "container" and not (
+            obj.contents and obj.interior_radius > 0 and obj.interior_height > 0
+        ):
+            raise ScenarioError(
+                f"{where}: {field}: a container needs contents (a model instance) "
+                "and interior_radius, interior_height > 0"
+            )
+        if obj.kind != "container" and not obj.outcome_joint:
+            raise ScenarioError(f"{where}: {field}.outcome_joint is empty")
         _check_range(where, f"{field}.x_range", obj.x_range)
         _check_range(where, f"{field}.y_range", obj.y_range)
         _check_range(where, f"{field}.yaw_range_deg", obj.yaw_range_deg)
@@ -203,6 +244,22 @@ def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
         raise ScenarioError(f"{where}: depth_noise sigmas must be >= 0")
     if not 0 <= noise.min_range < noise.max_range:
         raise ScenarioError(f"{where}: depth_noise needs 0 <= min_range < max_range")
+    pieces = scenario.pieces
+    if pieces.model_instance:
+        if len(pieces.p_BF) != 3 or len(pieces.inner_size) != 2:
+            raise ScenarioError(
+                f"{where}: pieces.p_BF needs 3 entries and pieces.inner_size 2"
+            )
+        if not 0 < 2 * pieces.radius < pieces.pitch:
+            raise ScenarioError(
+                f"{where}: pieces.pitch ({pieces.pitch:g}) must exceed twice "
+                f"pieces.radius ({pieces.radius:g}) so the pieces start apart"
+            )
+        if "::" not in pieces.cup_body:
+            raise ScenarioError(
+                f"{where}: pieces.cup_body must be 'instance::body', "
+                f"got '{pieces.cup_body}'"
+            )
     ctl = scenario.controller
     for field in ("kp_arm", "kp_fingers", "diff_ik_time_step", "joint_speed_limit"):
         if getattr(ctl, field) <= 0:

@@ -53,7 +53,7 @@ class HingedLidGeometry:
     #: fit's calibration of the back edge).
     back_overhang: float = 0.005
     #: Pose fit: search the yaw within this many degrees of the prior (None: the
-    #: minimum-area rectangle's yaw; see ``perception.systems.PoseConfig``).
+    #: minimum-area rectangle's yaw; see ``perception.config.PoseConfig``).
     yaw_window_deg: float | None = None
 
     @property

@@ -37,8 +37,9 @@ first evaluation with a ``RuntimeError`` that names it (:class:`ExportedInput`).
 differential IK integrates from its own state (:func:`ResetRobot` sets it).
 
 Per object the ground-truth ports (``{name}.lid_angle`` [rad] for a hinged lid,
-``{name}.opening`` [m] for a drawer, see ``ObjectConfig.opening_signal``; and
-``{name}.ground_truth_X_WO``) exist for evaluation only: nothing that learns may read
+``{name}.opening`` [m] for a drawer, ``{name}.fill_fraction`` for a container, see
+``ObjectConfig.opening_signal``; and ``{name}.ground_truth_X_WO``) exist for
+evaluation only: nothing that learns may read
 them. Camera ports exist for every camera in the scenario (prefixed by its name); the
 depth image carries the scenario's noise model, ``depth_image_clean`` does not.
 """
@@ -92,7 +93,9 @@ from lfd_drake.sim.panda import (
     VISUAL_MAX_FACES,
     ensure_panda_model,
 )
+from lfd_drake.sim.pour import FillFraction, PlacePieces
 from lfd_drake.sim.scenario import ObjectConfig, Scenario, ScenarioError
+from lfd_drake.sim.systems import FramePose, JointOpening
 
 #: Name of the end-effector frame E added to the Panda's hand.
 EE_FRAME = "panda_tcp"
@@ -131,7 +134,8 @@ def _add_ee_frame(plant: MultibodyPlant, instance, scenario: Scenario) -> None:
 
 
 def MakeControllerPlant(scenario: Scenario) -> MultibodyPlant:
-    """A plant with only the robot (welded as in the scenario), for control and IK.
+    """A plant with only the robot (welded as in the scenario) and any tool welded
+    to it, for control and IK.
 
     It has the robot's nine joints (7 arm + 2 fingers) and the frame E
     (:data:`EE_FRAME`); it is finalized.
@@ -140,10 +144,20 @@ def MakeControllerPlant(scenario: Scenario) -> MultibodyPlant:
     parser = Parser(plant)
     ConfigurePackageMap(parser, scenario)
     name = scenario.robot.model_instance
+    directives = _flat_directives(scenario, parser).directives
+    # Tools welded to the robot (the ladle) are part of it: their mass is known.
+    tools = {
+        d.add_weld.child.split("::", 1)[0]
+        for d in directives
+        if d.add_weld is not None and d.add_weld.parent.startswith(f"{name}::")
+    }
     keep = []
-    for d in _flat_directives(scenario, parser).directives:
-        is_robot = d.add_model is not None and d.add_model.name == name
-        is_weld = d.add_weld is not None and d.add_weld.child.startswith(f"{name}::")
+    for d in directives:
+        is_robot = d.add_model is not None and d.add_model.name in {name, *tools}
+        is_weld = d.add_weld is not None and (
+            d.add_weld.child.startswith(f"{name}::")
+            or d.add_weld.parent.startswith(f"{name}::")
+        )
         if is_robot or is_weld:
             keep.append(d)
     if not keep:
@@ -214,56 +228,6 @@ class DepthNoise(LeafSystem):
     def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
         clean = self._depth_input.Eval(context).data[:, :, 0]
         output.get_mutable_value().mutable_data[:, :, 0] = self.apply(clean)
-
-
-class FramePose(LeafSystem):
-    """Pose of a frame fixed on a body, from the plant's ``body_poses``.
-
-    .. pydrake_system::
-
-        name: FramePose
-        input_ports:
-        - body_poses
-        output_ports:
-        - X_WF
-    """
-
-    def __init__(self, body_index, X_BF: RigidTransform) -> None:
-        super().__init__()
-        self._body_index = int(body_index)
-        self._X_BF = X_BF
-        self._poses_input = self.DeclareAbstractInputPort(
-            "body_poses", AbstractValue.Make([RigidTransform()])
-        )
-        self.DeclareAbstractOutputPort(
-            "X_WF", lambda: AbstractValue.Make(RigidTransform()), self._CalcPose
-        )
-
-    def _CalcPose(self, context: Context, output: AbstractValue) -> None:
-        X_WB = self._poses_input.Eval(context)[self._body_index]
-        output.set_value(X_WB @ self._X_BF)
-
-
-class JointOpening(LeafSystem):
-    """Ground truth: one joint's position (lid angle [rad] or drawer opening [m]).
-
-    .. pydrake_system::
-
-        name: JointOpening
-        input_ports:
-        - plant_state
-        output_ports:
-        - opening
-    """
-
-    def __init__(self, num_states: int, position_index: int) -> None:
-        super().__init__()
-        self._index = int(position_index)
-        self._state_input = self.DeclareVectorInputPort("plant_state", num_states)
-        self.DeclareVectorOutputPort("opening", 1, self._CalcOpening)
-
-    def _CalcOpening(self, context: Context, output) -> None:
-        output.SetAtIndex(0, self._state_input.Eval(context)[self._index])
 
 
 class ExportedInput(LeafSystem):
@@ -536,7 +500,7 @@ def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
         raise ScenarioError(
             f"objects: '{obj.name}' is not a model instance in the directives"
         ) from e
-    if not plant.HasJointNamed(obj.outcome_joint, instance):
+    if obj.outcome_joint and not plant.HasJointNamed(obj.outcome_joint, instance):
         raise ScenarioError(
             f"objects: '{obj.name}'.outcome_joint: no joint '{obj.outcome_joint}' "
             f"in model instance '{obj.name}' (its joints: "
@@ -547,14 +511,33 @@ def _object_ports(builder, plant, obj: ObjectConfig) -> dict:
             f"objects: '{obj.name}'.base_body: no body '{obj.base_body}' in model "
             f"instance '{obj.name}'"
         )
-    joint = plant.GetJointByName(obj.outcome_joint, instance)
     base = plant.GetBodyByName(obj.base_body, instance)
     signal = obj.opening_signal
-    opening = builder.AddNamedSystem(
-        f"{obj.name}.{signal}",
-        JointOpening(plant.num_multibody_states(), joint.position_start()),
-    )
-    builder.Connect(plant.get_state_output_port(), opening.get_input_port())
+    if obj.kind == "container":
+        try:
+            contents = plant.GetModelInstanceByName(obj.contents)
+        except RuntimeError as e:
+            raise ScenarioError(
+                f"objects: '{obj.name}'.contents: '{obj.contents}' is not a model "
+                "instance in the directives"
+            ) from e
+        opening = builder.AddNamedSystem(
+            f"{obj.name}.{signal}",
+            FillFraction(
+                base.index(),
+                plant.GetBodyIndices(contents),
+                obj.interior_radius,
+                obj.interior_height,
+            ),
+        )
+        builder.Connect(plant.get_body_poses_output_port(), opening.get_input_port())
+    else:
+        joint = plant.GetJointByName(obj.outcome_joint, instance)
+        opening = builder.AddNamedSystem(
+            f"{obj.name}.{signal}",
+            JointOpening(plant.num_multibody_states(), joint.position_start()),
+        )
+        builder.Connect(plant.get_state_output_port(), opening.get_input_port())
     pose = builder.AddNamedSystem(
         f"{obj.name}.ground_truth_pose", FramePose(base.index(), RigidTransform())
     )
@@ -667,12 +650,14 @@ def RandomizeObjects(
                 f"objects: '{obj.name}.{obj.base_body}' is not a free body; its pose "
                 "cannot be randomised"
             )
+        poses[obj.name] = X_WO
+        if not obj.outcome_joint:
+            continue
         opening = (openings or {}).get(obj.name, obj.initial_opening)
         joint = plant.GetJointByName(obj.outcome_joint, instance)
         q = plant.GetPositions(plant_context).copy()
         q[joint.position_start()] = opening
         plant.SetPositions(plant_context, q)
-        poses[obj.name] = X_WO
     return poses
 
 
@@ -691,6 +676,11 @@ def CheckOpenings(
                 f"{', '.join(sorted(objects)) or 'none'})"
             )
         obj = objects[name]
+        if not obj.outcome_joint:
+            raise ScenarioError(
+                f"opening of '{name}': a {obj.kind} without an outcome_joint has "
+                "no opening to set"
+            )
         instance = plant.GetModelInstanceByName(name)
         joint = plant.GetJointByName(obj.outcome_joint, instance)
         low = float(joint.position_lower_limits()[0])
@@ -710,7 +700,8 @@ def ResetRobot(
     q_arm: np.ndarray | None = None,
 ) -> RigidTransform:
     """Puts the Panda at ``q_arm`` (default home) at rest, with the controller,
-    differential IK and desired-state interpolator consistent with it.
+    differential IK and desired-state interpolator consistent with it, and the
+    scenario's pieces (if any) at rest in the cup it holds.
 
     Returns the end-effector pose ``X_WE`` there, a natural value to fix on
     ``panda.X_WE_desired`` for holding still.
@@ -733,6 +724,8 @@ def ResetRobot(
     interp.set_initial_position(
         station.GetMutableSubsystemContext(interp, station_context), q
     )
+    if scenario.pieces.model_instance:
+        PlacePieces(plant, plant_context, scenario.pieces)
     hand = plant.GetBodyByName(robot.hand_body, panda)
     X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
     return X_WH @ RigidTransform([0.0, 0.0, robot.tcp_offset])

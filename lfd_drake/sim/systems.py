@@ -74,3 +74,53 @@ def MakePosePath(times, poses: list[RigidTransform]) -> PiecewisePose:
         list(times),
         [RigidTransform(q, X.translation()) for q, X in zip(quats, poses, strict=True)],
     )
+
+
+class FramePose(LeafSystem):
+    """Pose of a frame fixed on a body, from the plant's ``body_poses``.
+
+    .. pydrake_system::
+
+        name: FramePose
+        input_ports:
+        - body_poses
+        output_ports:
+        - X_WF
+    """
+
+    def __init__(self, body_index, X_BF: RigidTransform) -> None:
+        super().__init__()
+        self._body_index = int(body_index)
+        self._X_BF = X_BF
+        self._poses_input = self.DeclareAbstractInputPort(
+            "body_poses", AbstractValue.Make([RigidTransform()])
+        )
+        self.DeclareAbstractOutputPort(
+            "X_WF", lambda: AbstractValue.Make(RigidTransform()), self._CalcPose
+        )
+
+    def _CalcPose(self, context: Context, output: AbstractValue) -> None:
+        X_WB = self._poses_input.Eval(context)[self._body_index]
+        output.set_value(X_WB @ self._X_BF)
+
+
+class JointOpening(LeafSystem):
+    """Ground truth: one joint's position (lid angle [rad] or drawer opening [m]).
+
+    .. pydrake_system::
+
+        name: JointOpening
+        input_ports:
+        - plant_state
+        output_ports:
+        - opening
+    """
+
+    def __init__(self, num_states: int, position_index: int) -> None:
+        super().__init__()
+        self._index = int(position_index)
+        self._state_input = self.DeclareVectorInputPort("plant_state", num_states)
+        self.DeclareVectorOutputPort("opening", 1, self._CalcOpening)
+
+    def _CalcOpening(self, context: Context, output) -> None:
+        output.SetAtIndex(0, self._state_input.Eval(context)[self._index])

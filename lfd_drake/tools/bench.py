@@ -67,7 +67,8 @@ def bench_station(
     seed: int = 0,
     render_samples: int = 10,
 ) -> dict:
-    """Real-time factors of the station running the scripted lid-opening path.
+    """Real-time factors of the station running the scripted lid-opening path
+    (for a container: the scripted pour, pieces and all).
 
     - ``realtime_factor_physics``: plant + controller + diff IK, no camera.
     - ``realtime_factor_with_camera``: plus the camera at its fps rendering what
@@ -81,13 +82,17 @@ def bench_station(
     cam = next(iter(base.cameras))
     results: dict = {"scenario": scenario_file, "object": obj, "seconds": seconds}
 
+    kind = next(o.kind for o in base.objects if o.name == obj)
+    skill = "pour" if kind == "container" else "open"
+    results["skill"] = skill
+
     def run(scenario, include_cameras):
         runner = EpisodeRunner(
             scenario, include_cameras=include_cameras, record_period=None
         )
-        runner.RunScripted(obj, "open", rng=np.random.default_rng(seed), duration=0.2)
+        runner.RunScripted(obj, skill, rng=np.random.default_rng(seed), duration=0.2)
         res = runner.RunScripted(
-            obj, "open", rng=np.random.default_rng(seed), duration=seconds
+            obj, skill, rng=np.random.default_rng(seed), duration=seconds
         )
         return res
 
@@ -225,7 +230,7 @@ def _object_scenarios(objects: str) -> list[str]:
 
 def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
     """The benchmark ``what`` (one of ``BENCHMARKS``: ``station``,
-    ``perception``, ``rollouts``, ``train``) with ``settings`` (default
+    ``perception``, ``rollouts``, ``train``, ``pour``) with ``settings`` (default
     :class:`~lfd_drake.tools.settings.BenchSettings`), after pinning this process
     to ``settings.cores`` cores (default 1; for ``rollouts`` 0: no pinning).
     Returns its figures and ``cores``, the cores it ran on.
@@ -276,6 +281,10 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
         )
     elif what == "station":
         results = bench_station(scenario, seconds=s.seconds, seed=s.seed)
+    elif what == "pour":
+        from lfd_drake.tools.pour_sweep import bench_pour
+
+        results = bench_pour(scenario, seed=s.seed)
     else:
         results = bench_perception(
             objects, views=s.views, seed=s.seed, pcae_path=s.pcae

@@ -40,15 +40,17 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from tqdm import tqdm
 
+from lfd_drake.perception.config import (
+    PoseConfig,
+    RobotLabels,
+    SegmentationConfig,
+)
 from lfd_drake.perception.geometry import resample_points
 from lfd_drake.perception.pose import to_object_frame
 from lfd_drake.perception.shapes import primitive_cloud, random_viewpoint
 from lfd_drake.perception.systems import (
     ObjectPoseEstimator,
     ObjectSegmenter,
-    PoseConfig,
-    RobotLabels,
-    SegmentationConfig,
 )
 from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import LoadScenario

@@ -34,6 +34,11 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from tqdm import tqdm
 
 from lfd_drake.fileio import save_figure
+from lfd_drake.perception.config import (
+    PoseConfigFor,
+    RobotLabels,
+    SegmentationConfigFor,
+)
 from lfd_drake.perception.geometry import resample_points
 from lfd_drake.perception.pose import to_object_frame
 from lfd_drake.perception.shapes import make_corpus
@@ -41,9 +46,6 @@ from lfd_drake.perception.systems import (
     LoadPcae,
     ObjectPoseEstimator,
     ObjectSegmenter,
-    PoseConfigFor,
-    RobotLabels,
-    SegmentationConfigFor,
 )
 from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import LoadScenario

@@ -11,12 +11,14 @@ from pydrake.systems.analysis import Simulator
 from scipy import ndimage
 
 from lfd_drake.fileio import save_figure
-from lfd_drake.perception.systems import (
-    ObjectPoseEstimator,
-    ObjectSegmenter,
+from lfd_drake.perception.config import (
     PoseConfigFor,
     RobotLabels,
     SegmentationConfigFor,
+)
+from lfd_drake.perception.systems import (
+    ObjectPoseEstimator,
+    ObjectSegmenter,
 )
 from lfd_drake.sim.scenario import LoadScenario, Scenario
 from lfd_drake.sim.station import (

@@ -28,7 +28,7 @@ __all__ = [
 ]
 
 #: What ``bench`` measures (:func:`lfd_drake.tools.bench.run_benchmark`).
-BENCHMARKS: tuple[str, ...] = ("station", "perception", "rollouts", "train")
+BENCHMARKS: tuple[str, ...] = ("station", "perception", "rollouts", "train", "pour")
 #: Help of the ``--scenario`` options.
 SCENARIO_HELP = "packaged scenario name (box1, box1_fast, ...) or a scenario file"
 #: Argument group of the rollout and training benchmarks' options.
