@@ -1,5 +1,6 @@
 # The standard benchmark dataset: the shape of the thesis's Table 5.1 for the
-# objects this project has (box1, box2, oct1, sqr1, drawer; no Pour skill or bowl).
+# objects this project has (box1, box2, oct1, sqr1, drawer, and the Pour skill on the
+# bowl and the open oct1).
 # Build it with
 #
 #   lfd-drake dataset build datasets/standard.yaml --out data/standard --jobs 2
@@ -23,3 +24,5 @@ sets:
 - {object: sqr1, skill: open, mode: keyframe, positives: 30, near_misses: 30, teachers: 3}
 - {object: drawer, skill: close, mode: keyframe, positives: 20, near_misses: 20, teachers: 2}
 - {object: drawer, skill: open, mode: keyframe, positives: 20, near_misses: 20, teachers: 2}
+- {object: bowl, skill: pour, mode: keyframe, positives: 30, near_misses: 30, teachers: 3}
+- {object: oct1, skill: pour, mode: keyframe, positives: 30, near_misses: 30, teachers: 3}

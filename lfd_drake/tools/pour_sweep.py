@@ -59,7 +59,8 @@ def bench_pour(
 ) -> dict:
     """Each pour of ``pours`` (default :data:`POUR_SWEEP`) into the container of
     ``scenario_file``, from the same container pose (``seed``): per pour ``fill``
-    (at the end), ``most``, ``in_ladle``, ``moved_cm`` and ``realtime_factor``."""
+    (at the end), ``most``, ``in_ladle``, ``moved_cm`` and ``realtime_factor``, or
+    ``error`` for a pour whose start is out of the arm's reach (no IK solution)."""
     scenario = LoadScenario(filename=scenario_file)
     containers = [o for o in scenario.objects if o.kind == "container"]
     if not containers or not scenario.pieces.model_instance:
@@ -77,7 +78,11 @@ def bench_pour(
         params = dc.replace(PourPathParams(), **knobs)
         X_WO = runner.Reset(np.random.default_rng(seed))
         times, poses, _ = pour_path(geometry, params).as_tuple()
-        result = runner.Run(times, to_world(X_WO[name], poses), X_WO=X_WO)
+        try:
+            result = runner.Run(times, to_world(X_WO[name], poses), X_WO=X_WO)
+        except RuntimeError as e:  # out of the arm's reach
+            out["pours"][label] = {"error": str(e).splitlines()[0]}
+            continue
         context = plant.GetMyContextFromRoot(runner.simulator.get_context())
         out["pours"][label] = {
             "fill": round(result.final_opening[name], 3),
