@@ -208,9 +208,8 @@ def test_a_level_ladle_keeps_its_pasta_while_the_arm_moves():
     assert not LabelOutcome("pour", level["fill"], 0.0)
 
 
-def test_a_scripted_pour_fills_the_open_oct1():
-    runner = EpisodeRunner(LoadScenario(filename=OCT1), include_cameras=False)
-    result, plant, context = _pour(runner, "oct1", PourPathParams(), seed=5)
+def test_a_scripted_pour_fills_the_open_oct1(oct1_runner):
+    result, plant, context = _pour(oct1_runner, "oct1", PourPathParams(), seed=5)
     assert result.final_opening["oct1"] >= POUR_SUCCESS_FRACTION
     assert result.object_displacement["oct1"] < 0.005
     # The lid stays open on its stop: the pasta went in through the top.
@@ -240,15 +239,25 @@ def test_pour_plans_mark_keyframes_and_reproduce():
     }
 
 
-@pytest.mark.parametrize("kind", sorted(POUR_NEAR_MISS_KINDS))
-def test_each_pour_near_miss_fails_by_physics(bowl_runner, kind):
+@pytest.fixture(scope="module")
+def oct1_runner():
+    return EpisodeRunner(LoadScenario(filename=OCT1), include_cameras=False)
+
+
+@pytest.mark.parametrize(
+    "name, kind",
+    [("bowl", k) for k in sorted(POUR_NEAR_MISS_KINDS)]
+    # The early pour starts furthest out: within the arm's reach over the higher
+    # oct1 too.
+    + [("oct1", "early")],
+)
+def test_each_pour_near_miss_fails_by_physics(request, name, kind):
+    runner = request.getfixturevalue(f"{name}_runner")
     teacher = Teacher("quick", 1, mode="continuous")
-    plan = teacher.Plan("bowl", "pour", 0, kind=kind)
-    X_WO = bowl_runner.Reset(teacher.Rng("bowl", "pour", 0, 0, "world"))
-    result = bowl_runner.Run(
-        list(plan.path_times), plan.path_W(X_WO["bowl"]), X_WO=X_WO
-    )
-    outcome = OutcomeOf(result, "bowl", "pour")
+    plan = teacher.Plan(name, "pour", 0, kind=kind)
+    X_WO = runner.Reset(teacher.Rng(name, "pour", 0, 0, "world"))
+    result = runner.Run(list(plan.path_times), plan.path_W(X_WO[name]), X_WO=X_WO)
+    outcome = OutcomeOf(result, name, "pour")
     assert not outcome.success
     assert outcome.final_opening < POUR_SUCCESS_FRACTION
     assert Mismatch(plan, outcome) is None  # failed, and "almost" enough

@@ -386,10 +386,11 @@ def _pour_too_little_params(p: PourPathParams, rng) -> PourPathParams:
 
 
 def _pour_early_params(p: PourPathParams, rng) -> PourPathParams:
-    """Tipped where the hand starts, 15-20 cm to the side of the rim (measured on
-    the bowl: from 10 cm, 57 % still lands inside; from 15 cm, 3 %)."""
+    """Tipped where the hand starts, 15-20 cm on the robot's side of the pouring
+    spot (measured on the bowl: from the nominal start, 10 cm to the hand's side,
+    57 % still lands inside; from 15 cm toward the robot, none)."""
     return dc.replace(
-        p, early=DrawUniform(rng, (1.8, 2.2)), start_side=DrawUniform(rng, (0.15, 0.2))
+        p, early=DrawUniform(rng, (1.8, 2.2)), start_x=-DrawUniform(rng, (0.15, 0.2))
     )
 
 

@@ -244,6 +244,9 @@ class PourPathParams:
     #: toward the hand's side (O's +y for the default handle direction) [m].
     start_height: float = 0.12
     start_side: float = 0.10
+    #: The start's (and retreat's) offset along O's x [m]: negative is toward the
+    #: robot.
+    start_x: float = 0.0
     #: A pour begun too early: the cup is tipped this far [rad] where it starts,
     #: before it moves toward the container (0: level until it is above it).
     early: float = 0.0
@@ -293,6 +296,7 @@ def pour_path(
     nan = float("nan")
     t = 0.0
     start = floor + p.start_height * up + p.start_side * toward_hand
+    start = start + np.array([p.start_x, 0.0, 0.0])
     path.append(t, tcp(start), "start", nan)
     if p.early > 0.0:
         path.append(0.4 * p.t_approach, tcp(start, p.early), "tilt", nan)

@@ -37,8 +37,8 @@ POUR_SWEEP: dict[str, dict[str, Any]] = {
     **{f"floor_x_{x:+.3f}": {"offset": (x, 0.0)} for x in (0.0, 0.12, -0.06, -0.1)},
     **{f"tilt_{a:.2f}": {"tilt": a} for a in (1.2, 1.3, 1.45, 1.6)},
     "early_2.0": {"early": 2.0},
-    "early_2.0_side_0.15": {"early": 2.0, "start_side": 0.15},
-    "early_2.0_side_0.20": {"early": 2.0, "start_side": 0.2},
+    "early_2.0_x_-0.15": {"early": 2.0, "start_x": -0.15},
+    "early_2.0_x_-0.20": {"early": 2.0, "start_x": -0.2},
     "too_fast": _FAST_TIP,
     "too_fast_slower": {**_FAST_TIP, "t_tilt": 0.25, "t_hold": 0.15, "t_return": 0.3},
     "hard_tip_from_high": {
