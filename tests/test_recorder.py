@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,8 +238,15 @@ def test_shipped_dataset_definitions_have_the_shape_of_table_5_1():
         for skill in ("open", "close"):
             assert counts[(obj, skill, "keyframe")] == (n, n)
             assert (obj, skill, "continuous") not in counts
+    # Pour (Table 5.1's last rows): the bowl and the open oct1, 30+30 keyframe.
+    for obj in ("bowl", "oct1"):
+        assert counts[(obj, "pour", "keyframe")] == (30, 30)
     jobs = JobsFromSpec(spec)
-    assert len(jobs) == 4 * 80 + 2 * 100 + 2 * 60 + 2 * (60 + 60 + 40)
+    assert len(jobs) == 4 * 80 + 2 * 100 + 2 * 60 + 2 * (60 + 60 + 40) + 2 * 60
+    oct1_pour = {
+        j.scenario_file for j in jobs if j.skill == "pour" and j.object_name == "oct1"
+    }
+    assert [Path(f).name for f in oct1_pour] == ["oct1_pour.scenario.yaml"]
     assert len({(j.object_name, j.skill, j.mode, j.demo_index) for j in jobs}) == len(
         jobs
     )

@@ -288,7 +288,7 @@ def test_experiment_rl_is_registered_and_parses():
         argv = ["experiment", "rl", "--out", "/tmp/x", "--scenario", given]
         assert rl_settings(build_parser().parse_args(argv)).scenario_file == packaged
     bad = ["experiment", "rl", "--out", "/tmp/x", "--scenario", "box9"]
-    with pytest.raises(ResourceError, match="box9.*known: box1"):
+    with pytest.raises(ResourceError, match="box9.*known: .*box1"):
         rl_settings(build_parser().parse_args(bad))
     recs = [
         {

@@ -23,9 +23,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialVelocity
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RigidBody
 from pydrake.systems.framework import Context, LeafSystem
 
 from lfd_drake.sim.scenario import PiecesConfig
+from lfd_drake.sim.scripted import LidPath
 
 
 @dc.dataclass(frozen=True)
@@ -115,13 +118,15 @@ def piece_grid(config: PiecesConfig, count: int) -> np.ndarray:
     return np.asarray(config.p_BF, dtype=float) + np.asarray(rows)
 
 
-def PieceBodies(plant, config: PiecesConfig) -> list:
+def PieceBodies(plant: MultibodyPlant, config: PiecesConfig) -> list[RigidBody]:
     """The bodies of the pieces' model instance (every body but the world's)."""
     instance = plant.GetModelInstanceByName(config.model_instance)
     return [plant.get_body(i) for i in plant.GetBodyIndices(instance)]
 
 
-def PlacePieces(plant, plant_context: Context, config: PiecesConfig) -> None:
+def PlacePieces(
+    plant: MultibodyPlant, plant_context: Context, config: PiecesConfig
+) -> None:
     """Puts every piece at rest on its grid point in the cup, at the cup's current
     pose in ``plant_context`` (call after the robot is placed)."""
     instance, body = config.cup_body.split("::", 1)
@@ -133,7 +138,9 @@ def PlacePieces(plant, plant_context: Context, config: PiecesConfig) -> None:
         plant.SetFreeBodySpatialVelocity(plant_context, piece, SpatialVelocity.Zero())
 
 
-def PiecePositions(plant, plant_context: Context, config: PiecesConfig) -> np.ndarray:
+def PiecePositions(
+    plant: MultibodyPlant, plant_context: Context, config: PiecesConfig
+) -> np.ndarray:
     """The pieces' centres in the world (rows)."""
     return np.array(
         [
@@ -143,7 +150,9 @@ def PiecePositions(plant, plant_context: Context, config: PiecesConfig) -> np.nd
     )
 
 
-def fraction_in_cup(plant, plant_context: Context, config: PiecesConfig) -> float:
+def fraction_in_cup(
+    plant: MultibodyPlant, plant_context: Context, config: PiecesConfig
+) -> float:
     """The fraction of the pieces inside the cup: over its inner floor and below
     its walls' top, in the cup body's frame."""
     instance, body = config.cup_body.split("::", 1)
@@ -266,13 +275,11 @@ def pour_path(
     geometry: ContainerGeometry,
     params: PourPathParams | None = None,
     ladle: LadleGeometry = LADLE,
-):
+) -> LidPath:
     """The scripted pour in the container frame: start, approach above the rim,
     lower, tip the cup about its floor's centre, hold, return level, retreat
     (a :class:`~lfd_drake.sim.scripted.LidPath` whose ``thetas`` are NaN: the hand
     touches nothing)."""
-    from lfd_drake.sim.scripted import LidPath
-
     p = params or PourPathParams()
     phases = {k: getattr(p, k) for k in ("t_approach", "t_lower", "t_tilt")}
     phases.update(t_return=p.t_return, t_retreat=p.t_retreat)
