@@ -135,8 +135,13 @@ class Teacher:
             ]
         )
 
-    def DrawParams(self, skill: str, rng: np.random.Generator) -> LidPathParams:
-        """The path knobs of one nominal demonstration."""
+    def DrawParams(
+        self, skill: str, rng: np.random.Generator
+    ) -> LidPathParams | PourPathParams:
+        """The path knobs of one nominal demonstration (a pour's:
+        :meth:`DrawPourParams`)."""
+        if skill == "pour":
+            return self.DrawPourParams(rng)
         s = self.style
         speed = DrawUniform(rng, s.speed)
         base = LidPathParams()
@@ -204,8 +209,8 @@ class Teacher:
         """
         if skill not in ("open", "close", "pour"):
             raise ValueError(f"skill must be 'open', 'close' or 'pour', got '{skill}'")
-        geom = ContainerGeometryOf(object_name) if skill == "pour" else None
-        geom = geom or GeometryOf(object_name)
+        pour = skill == "pour"
+        geom = ContainerGeometryOf(object_name) if pour else GeometryOf(object_name)
         near_miss = None
         if kind != POSITIVE:
             kinds = NearMissKinds(object_name, skill)
@@ -219,20 +224,15 @@ class Teacher:
         def rng(stream: str) -> np.random.Generator:
             return self.Rng(object_name, skill, index, attempt, stream)
 
-        if skill == "pour":
-            params = self.DrawPourParams(rng("nominal"))
-        else:
-            params = self.DrawParams(skill, rng("nominal"))
+        params = self.DrawParams(skill, rng("nominal"))
         if isinstance(geom, DrawerGeometry):
             to = s.drawer_open_to if skill == "open" else s.drawer_close_to
             params = dc.replace(params, sweep_to=DrawUniform(rng("drawer"), to))
         kind_rng = rng(f"near_miss:{kind}")
         if near_miss is not None and near_miss.params is not None:
             params = near_miss.params(params, kind_rng)
-        if skill == "pour":
-            d = PlanDraft.FromPath(pour_path(geom, params))
-        else:
-            d = PlanDraft.FromPath(object_path(geom, skill, params))
+        path = pour_path(geom, params) if pour else object_path(geom, skill, params)
+        d = PlanDraft.FromPath(path)
         extras = rng("extras")
         # Hesitation mid-sweep (drawn for every plan so the streams line up).
         hesitate = extras.random() < s.hesitation_prob

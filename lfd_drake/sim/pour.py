@@ -12,7 +12,8 @@ container (evaluation only, like the lid angle).
 Poses of the scripted pour are written in the container's frame O (origin at the
 centre of its footprint on the table, z up) and mapped to the world with ``X_WO``.
 A round bowl has no yaw of its own: its O frame is defined with x along the world's x
-(away from the robot base), so ``handle_yaw_deg`` 0 points the handle along world +x.
+(away from the robot base); ``ContainerGeometry.handle_yaw_deg`` (-90) then points the
+handle along the world's -y, the hand on the container's +y side.
 """
 
 from __future__ import annotations
@@ -65,10 +66,9 @@ class LadleGeometry:
     """The ladle of ``models/ladle.sdf`` in its grip frame G (= E turned -90 deg
     about E's y, ``models/ladle.dmd.yaml``) [m]."""
 
-    #: The centre of the cup's inner floor in G.
+    #: The centre of the cup's inner floor in G, and the walls' height above it
+    #: (the scenario's ``PiecesConfig`` holds the same numbers for the cup body).
     p_GF: tuple[float, float, float] = (0.15, 0.0, -0.04)
-    #: Inner size across and wall height.
-    inner: float = 0.10
     wall_height: float = 0.05
 
     @property
@@ -124,14 +124,21 @@ def PieceBodies(plant: MultibodyPlant, config: PiecesConfig) -> list[RigidBody]:
     return [plant.get_body(i) for i in plant.GetBodyIndices(instance)]
 
 
+def CupPose(
+    plant: MultibodyPlant, plant_context: Context, config: PiecesConfig
+) -> RigidTransform:
+    """``X_WB`` of the cup body ``config.cup_body`` (``instance::body``)."""
+    instance, body = config.cup_body.split("::", 1)
+    cup = plant.GetBodyByName(body, plant.GetModelInstanceByName(instance))
+    return plant.EvalBodyPoseInWorld(plant_context, cup)
+
+
 def PlacePieces(
     plant: MultibodyPlant, plant_context: Context, config: PiecesConfig
 ) -> None:
     """Puts every piece at rest on its grid point in the cup, at the cup's current
     pose in ``plant_context`` (call after the robot is placed)."""
-    instance, body = config.cup_body.split("::", 1)
-    cup = plant.GetBodyByName(body, plant.GetModelInstanceByName(instance))
-    X_WB = plant.EvalBodyPoseInWorld(plant_context, cup)
+    X_WB = CupPose(plant, plant_context, config)
     bodies = PieceBodies(plant, config)
     for piece, p_B in zip(bodies, piece_grid(config, len(bodies)), strict=True):
         plant.SetFreeBodyPose(plant_context, piece, RigidTransform(X_WB @ p_B))
@@ -155,9 +162,7 @@ def fraction_in_cup(
 ) -> float:
     """The fraction of the pieces inside the cup: over its inner floor and below
     its walls' top, in the cup body's frame."""
-    instance, body = config.cup_body.split("::", 1)
-    cup = plant.GetBodyByName(body, plant.GetModelInstanceByName(instance))
-    X_WB = plant.EvalBodyPoseInWorld(plant_context, cup)
+    X_WB = CupPose(plant, plant_context, config)
     p_B = X_WB.inverse().multiply(PiecePositions(plant, plant_context, config).T).T
     d = p_B - np.asarray(config.p_BF, dtype=float)
     half = np.asarray(config.inner_size, dtype=float) / 2

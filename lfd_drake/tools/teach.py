@@ -62,6 +62,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import Context
 
 from lfd_drake.data.format import RECORDING_LOCK, Demonstration
+from lfd_drake.data.spec import default_scenario
 from lfd_drake.data.store import DemoSet
 from lfd_drake.data.summary import HUMAN_TEACHER
 from lfd_drake.demos.episode import EpisodeResult, EpisodeRunner
@@ -70,7 +71,6 @@ from lfd_drake.demos.recorder import KEYFRAME_SAMPLE_DELAY
 from lfd_drake.fileio import exclusive_lock
 from lfd_drake.learning.goal_store import LoadGoalModel
 from lfd_drake.perception.systems import LoadPcae, PcaeIdentity, PcaeMismatch
-from lfd_drake.resources import diagrams_dir
 from lfd_drake.sim.scenario import DumpScenario, LoadScenario
 from lfd_drake.sim.scripted import StartOpening
 from lfd_drake.sim.station import ResetRobot
@@ -690,9 +690,7 @@ def teach_main(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)
-    scenario = args.scenario or str(
-        diagrams_dir() / f"{args.object or 'box1'}.scenario.yaml"
-    )
+    scenario = args.scenario or str(default_scenario(args.object or "box1", args.skill))
     settings = TeachSettings(
         scenario_file=scenario,
         skill=args.skill,
