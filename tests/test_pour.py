@@ -283,6 +283,12 @@ def test_record_pours_into_the_bowl_labelled_by_physics(tmp_path, capsys):
     rc = main(["record", "--object", "box1", "--skill", "pour", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc != 0 and "--skill pour --object box1: box1 cannot be poured into" in err
+    # A demo does not store where each piece was: no side-car features by
+    # re-rendering, said in one line, nothing written.
+    rc = main(["dataset", "features", str(out), "--kinds", "vfh"])
+    err = capsys.readouterr().err
+    assert rc != 0 and "pieces.model_instance: pasta" in err
+    assert not any((out / "features").glob("*"))
 
 
 def test_pour_path_rejects_phases_without_time():
@@ -294,3 +300,40 @@ def test_pour_path_rejects_phases_without_time():
     assert "hold" not in names and np.all(np.diff(times) > 0)
     times, _, names = pour_path(geometry, PourPathParams(early=1.8)).as_tuple()
     assert names[:3] == ["start", "tilt", "approach"] and np.all(np.diff(times) > 0)
+
+
+def test_perception_probe_scores_part_filled_containers():
+    from lfd_drake.perception.evaluate import PerceptionProbe
+    from lfd_drake.sim.pour import pile_in_container
+
+    # The static pile: on the floor disc, within the interior, no two pieces
+    # overlapping, the lowest layer first.
+    geometry = CONTAINER_GEOMETRY["bowl"]
+    pile = pile_in_container(geometry, 30, 0.01, np.random.default_rng(0))
+    assert pile.shape == (30, 3)
+    assert np.hypot(pile[:, 0], pile[:, 1]).max() <= geometry.floor_radius - 0.01
+    assert pile[:, 2].min() == pytest.approx(geometry.floor_height + 0.0105)
+    gaps = np.linalg.norm(pile[:, None] - pile[None], axis=2) + np.eye(30)
+    assert gaps.min() >= 0.02
+    for path, name in ((BOWL, "bowl"), (OCT1, "oct1")):
+        scenario = LoadScenario(filename=path, data="cameras: {camera: {rgb: false}}")
+        probe = PerceptionProbe(scenario, name)
+        rng = np.random.default_rng(1)
+        empty = probe.View(rng, fill=0.0, arm_near_box=True)
+        full = probe.View(rng, fill=0.8, X_WO=empty["true_X_WO"])
+        assert empty["true_state"] == 0.0 and full["true_state"] == 0.8
+        # 24 of the 30 pieces in the container count as part of it; the others
+        # stay in the ladle (the self-filter's), or above the cut.
+        assert len(full["true_contents"]) == 24 and not empty["true_contents"]
+        for view in (empty, full):
+            score = probe.Score(view)
+            assert view["pose_valid"] and score["iou"] > 0.95, (name, score)
+            assert score["pos_err_cm"] < 1.0 and score["robot_removed_fraction"] == 1.0
+
+        # The pasta is in the cloud: points above the floor inside the rim.
+        def inside(v):
+            p = v["true_X_WO"].inverse().multiply(v["points"].T).T
+            near = np.hypot(p[:, 0], p[:, 1]) < geometry.floor_radius - 0.02
+            return np.count_nonzero(near & (p[:, 2] > 0.03))
+
+        assert inside(full) > inside(empty) + 50, name

@@ -1,7 +1,7 @@
 """Perception against ground truth, for tests and ``lfd-drake bench perception``.
 
-Ground truth (label image, object poses, lid angles) is read here only to score
-the perception chain; the chain itself never sees it.
+Ground truth (label image, object poses, lid angles, fill fractions) is read here
+only to score the perception chain; the chain itself never sees it.
 """
 
 from __future__ import annotations
@@ -14,6 +14,13 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from lfd_drake.perception.geometry import segmentation_iou
 from lfd_drake.perception.rig import StaticCameraRig
 from lfd_drake.perception.systems import PointCloudEncoder
+from lfd_drake.sim.pour import (
+    ContainerGeometryOf,
+    PieceBodies,
+    fraction_inside,
+    pile_in_container,
+    pour_path,
+)
 from lfd_drake.sim.scripted import GeometryOf, object_path, to_world
 from lfd_drake.sim.station import (
     MakeControllerPlant,
@@ -26,9 +33,12 @@ from lfd_drake.sim.station import (
 class PerceptionProbe(StaticCameraRig):
     """Renders views of one object with the station camera and scores perception.
 
-    Each :meth:`View` draws the object pose from the scenario's distribution, the
-    lid angle (a drawer's opening) uniformly, and the arm either at home or near
-    the box (a pose of the scripted paths, by IK), then renders noisy depth + labels.
+    Each :meth:`View` draws the object pose from the scenario's distribution, its
+    state uniformly (a lid's angle, a drawer's opening, a container's fill
+    fraction) and the arm either at home or near the object (a pose of the
+    scripted paths, by IK), then renders noisy depth + labels. A container's
+    pieces not in it stay in the held cup; those in it lie in a static pile
+    (:func:`~lfd_drake.sim.pour.pile_in_container`) and count as the object.
     """
 
     def __init__(self, scenario, object_name: str, pcae=None) -> None:
@@ -37,6 +47,49 @@ class PerceptionProbe(StaticCameraRig):
         self.controller_plant = MakeControllerPlant(scenario)
         instance = self.plant.GetModelInstanceByName(object_name)
         self.object_ids = [int(b) for b in self.plant.GetBodyIndices(instance)]
+        self.pieces = (
+            PieceBodies(self.plant, scenario.pieces)
+            if scenario.pieces.model_instance
+            else []
+        )
+        if self.obj.kind == "container" and not self.pieces:
+            raise ValueError(
+                f"{object_name}: a container's views need the scenario's pieces "
+                "(pieces.model_instance is empty)"
+            )
+
+    def _ArmNear(self, rng: np.random.Generator, X_WO, state: float):
+        """Joint positions with the hand at a pose of the object's scripted path
+        (the start or approach of opening a closed lid, closing an open one, or a
+        pour)."""
+        if self.obj.kind == "container":
+            path = pour_path(ContainerGeometryOf(self.object_name))
+            _, poses, names = path.as_tuple()
+            picks = ("start", "approach", "lower")
+        else:
+            geom = GeometryOf(self.object_name)
+            skill = "open" if state < 0.5 * geom.max_opening else "close"
+            _, poses, names = object_path(geom, skill).as_tuple()
+            picks = ("approach", "start")
+        pick = [i for i, n in enumerate(names) if n in picks]
+        X_WE = to_world(X_WO, [poses[int(rng.choice(pick))]])[0]
+        return SolveInverseKinematics(
+            self.scenario, X_WE, controller_plant=self.controller_plant
+        )
+
+    def _Fill(self, X_WO: RigidTransform, fill: float, rng: np.random.Generator):
+        """Moves ``round(fill * pieces)`` of the pieces (resting in the cup) into a
+        pile in the container at ``X_WO``; returns the fraction inside."""
+        radius = self.scenario.pieces.radius
+        count = int(round(fill * len(self.pieces)))
+        pile = pile_in_container(
+            ContainerGeometryOf(self.object_name), count, radius, rng
+        )
+        for body, p_O in zip(self.pieces, pile, strict=False):
+            self.plant.SetFreeBodyPose(
+                self.plant_context, body, RigidTransform(X_WO @ p_O)
+            )
+        return count / len(self.pieces)
 
     def View(
         self,
@@ -44,8 +97,11 @@ class PerceptionProbe(StaticCameraRig):
         lid_angle: float | None = None,
         arm_near_box: bool = False,
         X_WO: RigidTransform | None = None,
+        fill: float | None = None,
     ) -> dict:
-        """Renders one view; returns images, ground truth and perception outputs."""
+        """Renders one view; returns images, ground truth (``true_state``: the
+        lid angle, opening or fill fraction; ``true_lid_angle`` for a joint) and
+        perception outputs."""
         o = self.obj
         if X_WO is None:
             yaw = np.radians(rng.uniform(*o.yaw_range_deg))
@@ -54,21 +110,20 @@ class PerceptionProbe(StaticCameraRig):
                 [rng.uniform(*o.x_range), rng.uniform(*o.y_range), 0.0],
             )
         self.plant.SetFreeBodyPose(self.plant_context, self.object_base, X_WO)
-        geom = GeometryOf(self.object_name)
-        angle = rng.uniform(0, geom.max_opening) if lid_angle is None else lid_angle
-        q = self.plant.GetPositions(self.plant_context).copy()
-        q[self.object_joint.position_start()] = angle
-        self.plant.SetPositions(self.plant_context, q)
-        q_arm = None
-        if arm_near_box:
-            skill = "open" if angle < 0.5 * geom.max_opening else "close"
-            _, poses, names = object_path(geom, skill).as_tuple()
-            pick = [i for i, n in enumerate(names) if n in ("approach", "start")]
-            X_WE = to_world(X_WO, [poses[int(rng.choice(pick))]])[0]
-            q_arm = SolveInverseKinematics(
-                self.scenario, X_WE, controller_plant=self.controller_plant
-            )
+        if o.kind == "container":
+            state = rng.uniform(0.0, 1.0) if fill is None else fill
+        else:
+            geom = GeometryOf(self.object_name)
+            state = rng.uniform(0, geom.max_opening) if lid_angle is None else lid_angle
+        angle = state if o.kind != "container" else o.initial_opening
+        if self.object_joint is not None:
+            q = self.plant.GetPositions(self.plant_context).copy()
+            q[self.object_joint.position_start()] = angle
+            self.plant.SetPositions(self.plant_context, q)
+        q_arm = self._ArmNear(rng, X_WO, state) if arm_near_box else None
         ResetRobot(self.station, self.context, self.scenario, q_arm)
+        if o.kind == "container":
+            state = self._Fill(X_WO, state, rng)
         clean = self.sensor.depth_image_32F_output_port().Eval(self.sensor_context)
         clean = np.array(clean.data[:, :, 0])
         depth = self.noise.apply(clean) if self.noise is not None else clean
@@ -83,7 +138,10 @@ class PerceptionProbe(StaticCameraRig):
             "label": labels,
             "X_WC": X_WC,
             "true_X_WO": X_WO,
-            "true_lid_angle": angle,
+            "true_state": state,
+            # The pieces' labels inside a container (part of the object).
+            "true_contents": (self._PiecesIn(X_WO) if o.kind == "container" else []),
+            "true_lid_angle": angle if self.object_joint is not None else None,
             "arm_near_box": arm_near_box,
         }
 
@@ -104,13 +162,37 @@ class PerceptionProbe(StaticCameraRig):
             "seconds": seconds,
         }
 
+    def _PiecesIn(self, X_WO: RigidTransform) -> list[int]:
+        """Labels (body indices) of the pieces now inside the container at
+        ``X_WO``: part of the object."""
+        o = self.obj
+        return [
+            int(b.index())
+            for b in self.pieces
+            if fraction_inside(
+                X_WO,
+                self.plant.EvalBodyPoseInWorld(self.plant_context, b)
+                .translation()
+                .reshape(1, 3),
+                o.interior_radius,
+                o.interior_height,
+            )
+            > 0
+        ]
+
     def Score(self, view: dict) -> dict:
         """IoU against the label image, position [cm] and yaw [deg] errors, and the
         fraction of robot points that the self-filter removed."""
         s = self.segmenter.pixel_stride()
         labels = view["label"][::s, ::s]
         valid = np.isfinite(view["depth"][::s, ::s])
-        true = np.isin(labels, self.object_ids) & valid
+        true = np.isin(labels, self.object_ids + view["true_contents"]) & valid
+        cap = self.segmenter.config().max_object_height
+        if cap is not None:
+            # A container is what is below its interior height (an open lid
+            # standing above it is not part of what is segmented).
+            heights = self.segmenter.pixel_heights(view["depth"], view["X_WC"])
+            true &= heights < self.segmenter.config().table_height + cap
         robot = np.isin(labels, self.robot_labels) & valid
         robot_kept = np.count_nonzero(view["mask"] & robot)
         X, Xt = view["X_WO"], view["true_X_WO"]

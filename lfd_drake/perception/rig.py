@@ -34,7 +34,8 @@ class StaticCameraRig:
     """A station built for rendering chosen configurations (no simulation): its
     context, the plant and camera sub-contexts, the depth-noise system (None when
     the scenario has none), and the object's segmenter, pose estimator, base body
-    (``object_base``) and outcome joint (``object_joint``). Shared by
+    (``object_base``) and outcome joint (``object_joint``; None for a container
+    without one, a bowl). Shared by
     :class:`FrameRenderer` and :class:`lfd_drake.perception.evaluate.PerceptionProbe`.
     """
 
@@ -67,7 +68,11 @@ class StaticCameraRig:
         self.obj = next(o for o in scenario.objects if o.name == object_name)
         instance = self.plant.GetModelInstanceByName(object_name)
         self.object_base = self.plant.GetBodyByName(self.obj.base_body, instance)
-        self.object_joint = self.plant.GetJointByName(self.obj.outcome_joint, instance)
+        self.object_joint = (
+            self.plant.GetJointByName(self.obj.outcome_joint, instance)
+            if self.obj.outcome_joint
+            else None
+        )
 
 
 class FrameRenderer(StaticCameraRig):
@@ -81,6 +86,14 @@ class FrameRenderer(StaticCameraRig):
 
     def __init__(self, scenario_yaml: str, object_name: str, rgb: bool = True) -> None:
         scenario = LoadScenario(data=scenario_yaml)
+        if scenario.pieces.model_instance:
+            # A demo stores the robot, object pose and opening, not where each
+            # piece was: its frames cannot be rendered again.
+            raise ValueError(
+                f"{object_name}: the scenario has pieces "
+                f"('pieces.model_instance: {scenario.pieces.model_instance}') whose "
+                "poses a demo does not store; its frames cannot be re-rendered"
+            )
         scenario = LoadScenario(
             data=f"cameras: {{camera: {{rgb: {'true' if rgb else 'false'}}}}}",
             defaults=scenario,

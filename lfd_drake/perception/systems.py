@@ -181,6 +181,10 @@ class ObjectSegmenter(LeafSystem):
             prerequisites_of_calc={self._segmentation.ticket()},
         )
 
+    def config(self) -> SegmentationConfig:
+        """The segmentation settings."""
+        return self._config
+
     def pixel_stride(self) -> int:
         """The step between the depth image's rows (and columns) it samples; the
         ``object_mask`` is over those pixels."""
@@ -228,6 +232,16 @@ class ObjectSegmenter(LeafSystem):
             points = np.zeros((0, 3))
             mask[:] = False
         return {"points": points, "mask": mask.reshape(self._shape)}
+
+    def pixel_heights(self, depth: np.ndarray, X_WC: RigidTransform) -> np.ndarray:
+        """World heights of the sampled pixels (the ``mask``'s grid; NaN where
+        the depth has no return)."""
+        s = self._stride
+        z = np.asarray(depth, dtype=np.float32)[::s, ::s].reshape(-1)
+        X = X_WC.GetAsMatrix4().astype(np.float32)
+        z_W = self._height_rays(X) * z + X[2, 3]
+        z_W[~(np.isfinite(z) & (z > 0))] = np.nan
+        return z_W.reshape(self._shape)
 
     def _height_rays(self, X: np.ndarray) -> np.ndarray:
         """``rays @ X[2, :3]`` for every sampled pixel: a point's world height is

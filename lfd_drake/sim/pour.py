@@ -47,17 +47,25 @@ class ContainerGeometry:
     #: z]: -90 points it along O's -y, the hand on the container's +y side (an
     #: easy reach for the Panda; oct1's open lid is on its +x side).
     handle_yaw_deg: float = -90.0
+    #: The top of its inner floor above the table and the radius of the disc of
+    #: it that pieces can rest on (the inscribed circle of a polygon) [m].
+    floor_height: float = 0.0
+    floor_radius: float = 0.0
 
 
 #: Containers by model name (checked against the SDF by the tests).
 CONTAINER_GEOMETRY: dict[str, ContainerGeometry] = {
     # models/bowl.sdf: rim radius 0.065 + 0.07 sin 30 deg, rim 0.009 + 0.004 +
     # 0.07 cos 30 deg above the table.
-    "bowl": ContainerGeometry(rim_height=0.074, rim_radius=0.10),
+    # Floor: a disc of radius 0.065 whose top is 0.013 above the table.
+    "bowl": ContainerGeometry(
+        rim_height=0.074, rim_radius=0.10, floor_height=0.013, floor_radius=0.065
+    ),
     # models/oct1.sdf: 0.22 across flats, 0.01 walls, 0.11 high on 5 mm feet; its
     # O frame has x toward the hinge, which diagrams/oct1_pour.scenario.yaml
     # keeps near world +x (the open lid away from the hand).
-    "oct1": ContainerGeometry(rim_height=0.115),
+    # Its bottom plates' top is 0.015 above the table, the walls 0.10 from O's z.
+    "oct1": ContainerGeometry(rim_height=0.115, floor_height=0.015, floor_radius=0.10),
 }
 
 
@@ -116,6 +124,37 @@ def piece_grid(config: PiecesConfig, count: int) -> np.ndarray:
         i, j = divmod(k, len(layer))
         rows.append([*layer[j], r + 0.001 + i * pitch])
     return np.asarray(config.p_BF, dtype=float) + np.asarray(rows)
+
+
+def pile_in_container(
+    geometry: ContainerGeometry,
+    count: int,
+    radius: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``count`` resting positions of pieces of ``radius`` in a container's frame
+    O (rows): hexagonal layers over its floor disc, the lowest first, each layer's
+    points in random order (a static pile for rendering views of a part-filled
+    container; :class:`~lfd_drake.perception.evaluate.PerceptionProbe`)."""
+    reach = geometry.floor_radius - radius
+    if reach <= 0.0:
+        raise ValueError(
+            f"pile_in_container: no floor to rest pieces of radius {radius:g} m on"
+        )
+    pitch = 2.05 * radius
+    n = int(np.ceil(reach / pitch)) + 1
+    grid = [
+        ((i + 0.5 * (j % 2)) * pitch, j * pitch * np.sqrt(3) / 2)
+        for i in range(-n, n + 1)
+        for j in range(-n, n + 1)
+    ]
+    layer = np.array([p for p in grid if np.hypot(*p) <= reach])
+    rows = []
+    for k in range(int(np.ceil(count / len(layer))) if count > 0 else 0):
+        z = geometry.floor_height + radius + 0.0005 + k * pitch
+        xy = layer[rng.permutation(len(layer))]
+        rows += [[x, y, z] for x, y in xy]
+    return np.asarray(rows[:count], dtype=float).reshape(-1, 3)
 
 
 def PieceBodies(plant: MultibodyPlant, config: PiecesConfig) -> list[RigidBody]:

@@ -160,11 +160,16 @@ def bench_perception(
     render itself is in ``bench station``). ``pcae_lid_angle_probe_r2``: a ridge
     probe from the 128-D features to the lid angle, fitted on two thirds of
     ``probe_views`` views per hinged-lid object and scored on the held-out third
-    (a drawer's opening is in metres: left out of the probe).
+    (a drawer's opening is in metres: left out of the probe);
+    ``pcae_fill_probe_r2`` the same to a container's fill fraction (the Pour
+    skill's state; views with a random part of the pieces piled in it). Per
+    object, ``pcae_state_probe_r2`` is the probe on that object's views alone
+    (lid angle, drawer opening or fill fraction).
     """
     pcae = LoadPcae(pcae_path)
     ious, pos, yaw, ms, removed = [], [], [], [], []
     feats, angles = [], []
+    fill_feats, fills = [], []
     per_object = {}
     for path in scenario_files:
         scenario = LoadScenario(filename=path, data="cameras: {camera: {rgb: false}}")
@@ -173,11 +178,18 @@ def bench_perception(
         rng = np.random.default_rng(seed)
         probe.View(rng)  # warm-up (first render)
         o_iou, o_pos, o_yaw, o_ms = [], [], [], []
+        o_feats, o_states = [], []
         for k in range(max(views, probe_views)):
             view = probe.View(rng, arm_near_box=(k % 2 == 1))
+            if view["features"] is not None:
+                o_feats.append(view["features"])
+                o_states.append(view["true_state"])
             if view["features"] is not None and probe.obj.kind == "hinged_lid":
                 feats.append(view["features"])
                 angles.append(view["true_lid_angle"])
+            if view["features"] is not None and probe.obj.kind == "container":
+                fill_feats.append(view["features"])
+                fills.append(view["true_state"])
             if k >= views:
                 continue
             s = probe.Score(view)
@@ -186,11 +198,16 @@ def bench_perception(
             o_yaw.append(s["yaw_err_deg"])
             removed.append(s["robot_removed_fraction"])
             o_ms.append(1000 * view["seconds"])
-        per_object[name] = {
+        per_object[Path(path).name.removesuffix(".scenario.yaml")] = {
             "segmentation_iou_mean": round(float(np.mean(o_iou)), 4),
             "pose_error_cm_max": round(float(np.max(o_pos)), 3),
             "yaw_error_deg_max": round(float(np.max(o_yaw)), 3),
             "ms_per_frame": round(float(np.median(o_ms)), 2),
+            "pcae_state_probe_r2": (
+                round(LidAngleProbe(np.asarray(o_feats), np.asarray(o_states), seed), 4)
+                if len(o_feats) >= 6
+                else None
+            ),
         }
         ious += o_iou
         pos += o_pos
@@ -210,6 +227,11 @@ def bench_perception(
         "pcae_lid_angle_probe_r2": (
             round(LidAngleProbe(np.asarray(feats), np.asarray(angles), seed), 4)
             if len(feats) >= 6
+            else None
+        ),
+        "pcae_fill_probe_r2": (
+            round(LidAngleProbe(np.asarray(fill_feats), np.asarray(fills), seed), 4)
+            if len(fill_feats) >= 6
             else None
         ),
         "per_object": per_object,

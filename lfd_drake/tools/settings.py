@@ -113,8 +113,8 @@ class BenchSettings:
     pcae: str | None = _opt(None, "perception: PCAE weights file, or task | generic")
     objects: str = _opt(
         "box1,box2",
-        "perception: objects (their diagrams/NAME.scenario.yaml), e.g. "
-        "box1,box2,sqr1,oct1,drawer",
+        "perception: scenarios by name (diagrams/NAME.scenario.yaml), e.g. "
+        "box1,box2,sqr1,oct1,drawer or the Pour containers bowl,oct1_pour",
     )
     #: ``None``: 1, or 0 (no pinning) for ``rollouts`` (spread over processes).
     cores: int | None = _opt(
