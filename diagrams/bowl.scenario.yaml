@@ -2,6 +2,11 @@
 # table, a round bowl and the RGBD camera. The bowl's yaw is not drawn: a round bowl
 # has none, and its frame O keeps x along the world's x (lfd_drake/sim/pour.py).
 base: box1.scenario.yaml
+# SAP's "similar" approximation of Hunt-Crossley contact: the pasta's piles of
+# spheres simulate twice as fast as with "sap" and pour the same (measured:
+# docs/experiments/pour.md).
+plant_config:
+  discrete_contact_approximation: similar
 directives:
 - add_directives:
     file: package://lfd_drake/panda.dmd.yaml

@@ -3,6 +3,11 @@
 # (see bowl.scenario.yaml). Inside is the inner octagon's inscribed circle (radius
 # 0.10 m) below the rim.
 base: oct1.scenario.yaml
+# SAP's "similar" approximation of Hunt-Crossley contact: the pasta's piles of
+# spheres simulate twice as fast as with "sap" and pour the same (measured:
+# docs/experiments/pour.md).
+plant_config:
+  discrete_contact_approximation: similar
 directives:
 - add_directives:
     file: package://lfd_drake/panda.dmd.yaml

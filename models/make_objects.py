@@ -400,16 +400,66 @@ def ladle(name: str = "ladle") -> str:
 PASTA = dict(count=30, radius=0.01, mass=0.003)
 
 
+def _midpoint(verts: list, middle: dict, a: int, b: int) -> int:
+    """The index of the unit vertex halfway between vertices ``a`` and ``b``
+    (added once per edge)."""
+    key = (min(a, b), max(a, b))
+    if key not in middle:
+        m = [(x + y) / 2 for x, y in zip(verts[a], verts[b], strict=True)]
+        n = math.hypot(*m)
+        verts.append(tuple(c / n for c in m))
+        middle[key] = len(verts) - 1
+    return middle[key]
+
+
+def icosphere(radius: float, subdivisions: int = 2) -> str:
+    """An OBJ icosphere (20 * 4**subdivisions faces, vertices on the sphere)."""
+    t = (1 + math.sqrt(5)) / 2
+    base = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t)]
+    base += [(0, -1, -t), (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    verts = [tuple(c / math.hypot(*v) for c in v) for v in base]
+    faces = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9)]
+    faces += [(5, 11, 4), (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2)]
+    faces += [(3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10)]
+    faces += [(8, 6, 7), (9, 8, 1)]
+    for _ in range(subdivisions):
+        middle: dict[tuple[int, int], int] = {}
+        finer = []
+        for a, b, c in faces:
+            ab, bc, ca = (
+                _midpoint(verts, middle, *e) for e in ((a, b), (b, c), (c, a))
+            )
+            finer += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        faces = finer
+    r = radius
+    s = f"# icosphere, radius {r} m, {len(faces)} faces (models/make_objects.py)\n"
+    s += "".join(f"v {r * x:.6f} {r * y:.6f} {r * z:.6f}\n" for x, y, z in verts)
+    s += "".join(f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in verts)
+    s += "".join(
+        f"f {a}//{a} {b}//{b} {c}//{c}\n"
+        for a, b, c in ((x + 1, y + 1, z + 1) for x, y, z in faces)
+    )
+    return s
+
+
 def pasta(name: str = "pasta") -> str:
     """``count`` pasta pieces: free spheres of radius 1 cm and 3 g, bodies
     ``piece0`` ... (spheres are stable at the station's 4 ms step, capsules of the
-    same mass are not; docs/experiments/pour.md)."""
+    same mass are not; docs/experiments/pour.md). The visual is a 320-face
+    icosphere of the same radius (``pasta_piece.obj``): a renderer's own sphere
+    is finer, and 30 of them cost more than the whole Panda (within 0.2 mm of the
+    sphere, far below the camera's depth noise)."""
     p = PASTA
     n, r, m = p["count"], p["radius"], p["mass"]
     i = 2.0 / 5.0 * m * r * r
     colour = "0.96 0.82 0.40 1"
     geo = f"<geometry><sphere><radius>{r}</radius></sphere></geometry>"
-    s = _header(name, f"{n} pasta pieces: free spheres of radius {r} m, {m} kg each.")
+    visual = "<geometry><mesh><uri>pasta_piece.obj</uri></mesh></geometry>"
+    s = _header(
+        name,
+        f"{n} pasta pieces: free spheres of radius {r} m, {m} kg each (the visual: "
+        "the icosphere pasta_piece.obj)",
+    )
     for k in range(n):
         s += f'    <link name="piece{k}">\n'
         s += (
@@ -417,7 +467,7 @@ def pasta(name: str = "pasta") -> str:
             f"<iyy>{i:.3e}</iyy><izz>{i:.3e}</izz><ixy>0</ixy><ixz>0</ixz>"
             "<iyz>0</iyz></inertia></inertial>\n"
         )
-        s += f'      <visual name="visual">{geo}\n'
+        s += f'      <visual name="visual">{visual}\n'
         s += f"        <material><diffuse>{colour}</diffuse></material></visual>\n"
         s += '      <collision name="collision">\n' + f"        {geo}\n"
         s += _PROXIMITY.format(mu=0.5) + "      </collision>\n"
@@ -437,6 +487,7 @@ def main() -> None:
         "bowl.sdf": bowl(),
         "ladle.sdf": ladle(),
         "pasta.sdf": pasta(),
+        "pasta_piece.obj": icosphere(PASTA["radius"]),
     }
     for name, text in files.items():
         (HERE / name).write_text(text)

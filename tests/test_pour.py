@@ -89,6 +89,18 @@ def test_container_and_ladle_tables_match_the_models():
     radius = scenario.objects[0].interior_radius
     rim = np.hypot(walls[:, 0], walls[:, 1])
     assert rim.max() > radius > np.percentile(rim, 40)
+    # The floor a pile rests on: the bowl's floor disc, oct1's bottom plates.
+    disc = bowl["floor_collision"]
+    geometry = CONTAINER_GEOMETRY["bowl"]
+    assert disc[:, 2].max() == pytest.approx(geometry.floor_height, abs=1e-6)
+    assert disc[:, 0].max() == pytest.approx(geometry.floor_radius + 0.004, abs=1e-6)
+    oct1_model = _geometry_bounds("oct1")
+    bottom = np.vstack([c for n, c in oct1_model.items() if n.startswith("bottom")])
+    geometry = CONTAINER_GEOMETRY["oct1"]
+    assert bottom[:, 2].max() == pytest.approx(geometry.floor_height, abs=1e-6)
+    # The back wall's inner face (every flat is as far from O's z).
+    inner = oct1_model["back_wall_collision"][:, 0].min()
+    assert geometry.floor_radius == pytest.approx(inner, abs=1e-6)
     oct1 = LoadScenario(filename=OCT1).objects[0]
     assert oct1.interior_height > CONTAINER_GEOMETRY["oct1"].rim_height
     ladle = _geometry_bounds("ladle")
