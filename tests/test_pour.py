@@ -256,6 +256,18 @@ def oct1_runner():
     return EpisodeRunner(LoadScenario(filename=OCT1), include_cameras=False)
 
 
+def test_a_draw_out_of_reach_is_drawn_again(oct1_runner):
+    from lfd_drake.demos.teachers import RecordDemonstration
+
+    # The standard dataset's oct1 pour #38 (the hesitant teacher's, seed 1, its
+    # index 19): its first draw starts out of the arm's reach; the next is kept.
+    teacher = Teacher("hesitant", 1, mode="keyframe")
+    demo = RecordDemonstration(oct1_runner, teacher, "oct1", "pour", 19)
+    assert demo.attempt == 1 and len(demo.rejected) == 1
+    assert "attempt 0: no IK solution for the path's first pose" in demo.rejected[0]
+    assert demo.outcome.success
+
+
 @pytest.mark.parametrize(
     "name, kind",
     [("bowl", k) for k in sorted(POUR_NEAR_MISS_KINDS)]

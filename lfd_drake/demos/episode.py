@@ -44,6 +44,10 @@ from lfd_drake.sim.station import (
 from lfd_drake.sim.systems import MakePosePath, PoseTrajectorySource
 
 
+class UnreachablePathError(RuntimeError):
+    """A path whose first pose the arm cannot reach (no IK solution)."""
+
+
 def AddEpisodeStation(
     builder: DiagramBuilder,
     scenario: Scenario,
@@ -214,7 +218,7 @@ class EpisodeRunner:
             self.scenario, poses_W[0], controller_plant=self.controller_plant
         )
         if q0 is None:
-            raise RuntimeError(
+            raise UnreachablePathError(
                 f"no IK solution for the path's first pose {poses_W[0].translation()}"
             )
         ResetRobot(self.station, station_context, self.scenario, q0)

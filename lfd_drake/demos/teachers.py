@@ -36,7 +36,7 @@ import zlib
 import numpy as np
 from pydrake.math import RigidTransform
 
-from lfd_drake.demos.episode import EpisodeRunner
+from lfd_drake.demos.episode import EpisodeRunner, UnreachablePathError
 from lfd_drake.demos.near_misses import NearMissKinds
 from lfd_drake.demos.outcome import (
     DemonstrationError,
@@ -374,7 +374,8 @@ def RecordDemonstration(
 
     Each attempt draws a new plan and object pose (sub-seed ``attempt``), resets
     the runner with the lid closed (open) or fully open (close), runs the plan in
-    the world (``to_world(X_WO, poses_O)``) and labels it by physics. Raises
+    the world (``to_world(X_WO, poses_O)``) and labels it by physics; a draw whose
+    start the arm cannot reach is re-drawn too. Raises
     :class:`DemonstrationError` when ``max_attempts`` draws all disagree with
     the intent. ``sample_times(plan) -> list of times`` (optional) makes the run
     sample the runner's frames (perception) at those times.
@@ -386,14 +387,18 @@ def RecordDemonstration(
         plan = teacher.Plan(object_name, skill, index, kind=kind, attempt=attempt)
         world = teacher.Rng(object_name, skill, index, attempt, "world")
         X_WO = runner.Reset(world, start)
-        result = runner.Run(
-            list(plan.path_times),
-            plan.path_W(X_WO[object_name]),
-            X_WO=X_WO,
-            settle=settle,
-            metadata=plan.metadata(),
-            sample_times=None if sample_times is None else sample_times(plan),
-        )
+        try:
+            result = runner.Run(
+                list(plan.path_times),
+                plan.path_W(X_WO[object_name]),
+                X_WO=X_WO,
+                settle=settle,
+                metadata=plan.metadata(),
+                sample_times=None if sample_times is None else sample_times(plan),
+            )
+        except UnreachablePathError as e:
+            rejected.append(f"attempt {attempt}: {e}")
+            continue
         outcome = OutcomeOf(result, object_name, skill)
         why = Mismatch(plan, outcome)
         if why is None:
