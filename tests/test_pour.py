@@ -257,15 +257,16 @@ def oct1_runner():
 
 
 def test_a_draw_out_of_reach_is_drawn_again(oct1_runner):
+    from lfd_drake.demos.outcome import DemonstrationError
     from lfd_drake.demos.teachers import RecordDemonstration
 
     # The standard dataset's oct1 pour #38 (the hesitant teacher's, seed 1, its
-    # index 19): its first draw starts out of the arm's reach; the next is kept.
+    # index 19): its first draw starts out of the arm's reach. That draw is a
+    # rejected attempt, like one whose outcome disagrees (the build then kept
+    # attempt 1); with one attempt allowed the error says why.
     teacher = Teacher("hesitant", 1, mode="keyframe")
-    demo = RecordDemonstration(oct1_runner, teacher, "oct1", "pour", 19)
-    assert demo.attempt == 1 and len(demo.rejected) == 1
-    assert "attempt 0: no IK solution for the path's first pose" in demo.rejected[0]
-    assert demo.outcome.success
+    with pytest.raises(DemonstrationError, match="attempt 0: no IK solution for"):
+        RecordDemonstration(oct1_runner, teacher, "oct1", "pour", 19, max_attempts=1)
 
 
 @pytest.mark.parametrize(
