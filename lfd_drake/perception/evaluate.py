@@ -17,7 +17,8 @@ from lfd_drake.perception.systems import PointCloudEncoder
 from lfd_drake.sim.pour import (
     ContainerGeometryOf,
     PieceBodies,
-    fraction_inside,
+    PiecePositions,
+    inside_mask,
     pile_in_container,
     pour_path,
 )
@@ -166,19 +167,9 @@ class PerceptionProbe(StaticCameraRig):
         """Labels (body indices) of the pieces now inside the container at
         ``X_WO``: part of the object."""
         o = self.obj
-        return [
-            int(b.index())
-            for b in self.pieces
-            if fraction_inside(
-                X_WO,
-                self.plant.EvalBodyPoseInWorld(self.plant_context, b)
-                .translation()
-                .reshape(1, 3),
-                o.interior_radius,
-                o.interior_height,
-            )
-            > 0
-        ]
+        p_WP = PiecePositions(self.plant, self.plant_context, self.scenario.pieces)
+        inside = inside_mask(X_WO, p_WP, o.interior_radius, o.interior_height)
+        return [int(b.index()) for b, m in zip(self.pieces, inside, strict=True) if m]
 
     def Score(self, view: dict) -> dict:
         """IoU against the label image, position [cm] and yaw [deg] errors, and the
@@ -187,12 +178,12 @@ class PerceptionProbe(StaticCameraRig):
         labels = view["label"][::s, ::s]
         valid = np.isfinite(view["depth"][::s, ::s])
         true = np.isin(labels, self.object_ids + view["true_contents"]) & valid
-        cap = self.segmenter.config().max_object_height
-        if cap is not None:
+        config = self.segmenter.config()
+        if config.max_object_height is not None:
             # A container is what is below its interior height (an open lid
             # standing above it is not part of what is segmented).
             heights = self.segmenter.pixel_heights(view["depth"], view["X_WC"])
-            true &= heights < self.segmenter.config().table_height + cap
+            true &= heights < config.table_height + config.max_object_height
         robot = np.isin(labels, self.robot_labels) & valid
         robot_kept = np.count_nonzero(view["mask"] & robot)
         X, Xt = view["X_WO"], view["true_X_WO"]

@@ -211,15 +211,22 @@ def fraction_in_cup(
     return float(np.mean(inside)) if len(inside) else 0.0
 
 
+def inside_mask(
+    X_WO: RigidTransform, p_WP: np.ndarray, radius: float, height: float
+) -> np.ndarray:
+    """Which of the points ``p_WP`` (rows) are within ``radius`` of the z axis of
+    frame O and between its xy plane and ``height``."""
+    p_OP = X_WO.inverse().multiply(np.asarray(p_WP, dtype=float).reshape(-1, 3).T).T
+    return (np.hypot(p_OP[:, 0], p_OP[:, 1]) < radius) & (
+        (p_OP[:, 2] > 0.0) & (p_OP[:, 2] < height)
+    )
+
+
 def fraction_inside(
     X_WO: RigidTransform, p_WP: np.ndarray, radius: float, height: float
 ) -> float:
-    """The fraction of the points ``p_WP`` (rows) within ``radius`` of the z axis
-    of frame O and between its xy plane and ``height``."""
-    p_OP = X_WO.inverse().multiply(np.asarray(p_WP, dtype=float).T).T
-    inside = (np.hypot(p_OP[:, 0], p_OP[:, 1]) < radius) & (
-        (p_OP[:, 2] > 0.0) & (p_OP[:, 2] < height)
-    )
+    """The fraction of the points ``p_WP`` (rows) inside (:func:`inside_mask`)."""
+    inside = inside_mask(X_WO, p_WP, radius, height)
     return float(np.mean(inside)) if len(inside) else 0.0
 
 

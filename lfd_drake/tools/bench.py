@@ -168,8 +168,11 @@ def bench_perception(
     """
     pcae = LoadPcae(pcae_path)
     ious, pos, yaw, ms, removed = [], [], [], [], []
-    feats, angles = [], []
-    fill_feats, fills = [], []
+    # Features and true states pooled by object kind, for the pooled probes.
+    pools: dict[str, tuple[list, list]] = {
+        "hinged_lid": ([], []),
+        "container": ([], []),
+    }
     per_object = {}
     for path in scenario_files:
         scenario = LoadScenario(filename=path, data="cameras: {camera: {rgb: false}}")
@@ -184,12 +187,6 @@ def bench_perception(
             if view["features"] is not None:
                 o_feats.append(view["features"])
                 o_states.append(view["true_state"])
-            if view["features"] is not None and probe.obj.kind == "hinged_lid":
-                feats.append(view["features"])
-                angles.append(view["true_lid_angle"])
-            if view["features"] is not None and probe.obj.kind == "container":
-                fill_feats.append(view["features"])
-                fills.append(view["true_state"])
             if k >= views:
                 continue
             s = probe.Score(view)
@@ -203,12 +200,11 @@ def bench_perception(
             "pose_error_cm_max": round(float(np.max(o_pos)), 3),
             "yaw_error_deg_max": round(float(np.max(o_yaw)), 3),
             "ms_per_frame": round(float(np.median(o_ms)), 2),
-            "pcae_state_probe_r2": (
-                round(LidAngleProbe(np.asarray(o_feats), np.asarray(o_states), seed), 4)
-                if len(o_feats) >= 6
-                else None
-            ),
+            "pcae_state_probe_r2": _probe_r2(o_feats, o_states, seed),
         }
+        if probe.obj.kind in pools:
+            pools[probe.obj.kind][0].extend(o_feats)
+            pools[probe.obj.kind][1].extend(o_states)
         ious += o_iou
         pos += o_pos
         yaw += o_yaw
@@ -223,19 +219,19 @@ def bench_perception(
         "self_filter_removed_min": round(float(np.min(removed)), 5),
         "ms_per_frame": round(float(np.median(ms)), 2),
         "ms_per_frame_p90": round(float(np.percentile(ms, 90)), 2),
-        # None: too few hinged-lid views to fit and score a probe.
-        "pcae_lid_angle_probe_r2": (
-            round(LidAngleProbe(np.asarray(feats), np.asarray(angles), seed), 4)
-            if len(feats) >= 6
-            else None
-        ),
-        "pcae_fill_probe_r2": (
-            round(LidAngleProbe(np.asarray(fill_feats), np.asarray(fills), seed), 4)
-            if len(fill_feats) >= 6
-            else None
-        ),
+        # None: too few views of that kind to fit and score a probe.
+        "pcae_lid_angle_probe_r2": _probe_r2(*pools["hinged_lid"], seed),
+        "pcae_fill_probe_r2": _probe_r2(*pools["container"], seed),
         "per_object": per_object,
     }
+
+
+def _probe_r2(features: list, states: list, seed: int) -> float | None:
+    """:func:`~lfd_drake.tools.pretrain.LidAngleProbe`'s held-out R² of a linear
+    probe from the features to the states, rounded; None for fewer than 6."""
+    if len(features) < 6:
+        return None
+    return round(LidAngleProbe(np.asarray(features), np.asarray(states), seed), 4)
 
 
 def _object_scenarios(objects: str) -> list[str]:
