@@ -338,6 +338,42 @@ def test_freeze_epochs_holds_the_copied_modules_then_fine_tunes(tasks):
         TransferSettings(freeze_epochs=1.5)
 
 
+def test_the_copy_before_fine_tuning_is_a_selection_candidate(tasks):
+    source_demos = tasks["box1_open_keyframe"].positives[:4]
+    target_demos = tasks["box1_close_keyframe"].positives[:2]
+    source = ThesisModel(_config(1)).fit(source_demos)
+    x = target_demos[0][0]
+    z_copy = source.transform(x)
+    calls = []
+
+    def copy_best(model: ThesisModel) -> float:
+        # 1 for the untouched copy, 0 once fine-tuning moved its latents.
+        calls.append(model)
+        return float(np.array_equal(model.transform(x), z_copy))
+
+    kept = skill_transfer_model(source, _config(9)).fit(
+        target_demos, select_fn=copy_best
+    )
+    assert [e for e, _ in kept.select_history_] == [-1, EVAL_EVERY - 1, EPOCHS - 1]
+    assert [s for _, s in kept.select_history_] == [1.0, 0.0, 0.0]
+    assert kept.best_epoch_ == -1
+    np.testing.assert_array_equal(kept.transform(x), z_copy)
+    # A fine-tuned epoch scoring as well wins the tie (the later epoch).
+    tuned = skill_transfer_model(source, _config(9)).fit(
+        target_demos, select_fn=lambda m: 0.5
+    )
+    assert tuned.best_epoch_ == EPOCHS - 1
+    assert not np.array_equal(tuned.transform(x), z_copy)
+    # Off: only the fine-tuned epochs compete; from scratch there is no copy.
+    off = skill_transfer_model(source, _config(9), select_copy=False).fit(
+        target_demos, select_fn=copy_best
+    )
+    assert [e for e, _ in off.select_history_] == [EVAL_EVERY - 1, EPOCHS - 1]
+    assert off.best_epoch_ == EPOCHS - 1
+    scratch = ThesisModel(_config(9)).fit(target_demos, select_fn=lambda m: 0.5)
+    assert scratch.select_history_[0][0] == EVAL_EVERY - 1
+
+
 def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
     settings = TransferSettings(**SETTINGS)
     tgt, src = tasks["box2_open_keyframe"], tasks["box1_open_keyframe"]
@@ -345,12 +381,13 @@ def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
         TransferJob("object", tgt.name, 0, src.name, (None, 2)), tgt, src, settings
     )
     assert [r["error"] for r in obj] == [None, None]
-    src_train = split_indices(N_POS, N_NM, 0, src.name)["train"]
     split = target_split(tgt, 0)
     for r, n_tgt in zip(obj, (4, 2), strict=True):
-        assert r["source_train_ids"] == [src.positive_ids[i] for i in src_train]
-        assert r["n_source_train"] == 4 and r["n_target_train"] == n_tgt
-        assert r["n_train"] == 4 + n_tgt  # the union
+        # Every source positive (the source's demos are never the target's).
+        assert r["source_train_ids"] == src.positive_ids
+        assert r["object_settings"] == {"hmm": "target", "source_train": "all"}
+        assert r["n_source_train"] == N_POS and r["n_target_train"] == n_tgt
+        assert r["n_train"] == N_POS + n_tgt  # the union
         assert r["lr"] == pytest.approx(1e-3)
         assert r["test_ids"] == [tgt.positive_ids[i] for i in split["test"]]
     assert set(obj[1]["target_train_ids"]) < set(obj[0]["target_train_ids"])
@@ -362,7 +399,28 @@ def test_jobs_skill_fine_tunes_and_object_trains_on_the_union(tasks):
     assert skill[0]["error"] is None
     assert skill[0]["lr"] == pytest.approx(0.2e-3)
     assert skill[0]["n_train"] == skill[0]["n_target_train"] == 2
-    assert skill[0]["n_source_train"] == 4
+    # The source trains on all its positives but the validation ones it selects on.
+    src_val = split_indices(N_POS, N_NM, 0, src.name)["val"]
+    assert src_val.size > 0
+    assert skill[0]["n_source_train"] == N_POS - src_val.size
+    assert set(skill[0]["source_train_ids"]) == {
+        src.positive_ids[i] for i in range(N_POS) if i not in src_val
+    }
+    # The copy before fine-tuning was a selection candidate (epoch -1).
+    assert skill[0]["select_history"][0][0] == -1
+    assert [e for e, _ in skill[0]["select_history"][1:]] == [
+        EVAL_EVERY - 1,
+        EPOCHS - 1,
+    ]
+    # The old protocol: the source split's training half, no copy candidate.
+    old = dc.replace(settings, source_train="split", select_copy=False)
+    skill_old = run_transfer_job(
+        TransferJob("skill", tgt.name, 0, src.name, (2,)), tgt, src, old
+    )[0]
+    src_train = split_indices(N_POS, N_NM, 0, src.name)["train"]
+    assert skill_old["source_train_ids"] == [src.positive_ids[i] for i in src_train]
+    assert skill_old["n_source_train"] == 4
+    assert [e for e, _ in skill_old["select_history"]] == [EVAL_EVERY - 1, EPOCHS - 1]
     for r in (*obj, *skill):
         assert 0.0 <= r["accuracy"] <= r["optimal_accuracy"] <= 1.0
 
@@ -587,7 +645,10 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
         st = TransferSettings(**SETTINGS, object_hmm=variant)
         (recs[variant],) = run_transfer_job(job, tgt, src, st)
         assert recs[variant]["error"] is None
-        assert recs[variant]["object_settings"] == {"hmm": variant}
+        assert recs[variant]["object_settings"] == {
+            "hmm": variant,
+            "source_train": "all",
+        }
     c, t = recs["combined"], recs["target"]
     # The same representation (the same union, seeds and epochs) ...
     assert c["best_epoch"] == t["best_epoch"]
@@ -602,7 +663,7 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     assert TransferSettings().object_hmm == "target"  # the default
     # A run of the other variant refuses the stored object records, naming the
     # option that reads them; old records without object_settings count as
-    # "combined".
+    # "combined" on the source split's training half.
     out = tmp_path / "out"
     sets = f"{src.name},{tgt.name}"
     _transfer(
@@ -620,7 +681,7 @@ def test_object_hmm_target_refits_the_goal_hmm_on_the_target_demos(
     (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
     again = _transfer(
         data_dir, "object", "2", seeds=1, out=out, sets=sets,
-        object_hmm="combined", **SETTINGS,
+        object_hmm="combined", source_train="split", **SETTINGS,
     )  # fmt: skip
     assert again["object"]["run"]["computed"] == 0
     with pytest.raises(ValueError, match="object_hmm"):
@@ -632,24 +693,29 @@ def test_skill_records_store_freeze_epochs_and_refuse_another(data_dir, tmp_path
     sets = "box1_open_keyframe,box1_close_keyframe"
     kw = dict(seeds=1, out=out, sets=sets, plots=False, **SETTINGS)
     first = _transfer(data_dir, "skill", "2", freeze_epochs=EPOCHS, **kw)
-    assert first["skill"]["skill_settings"] == {"freeze_epochs": EPOCHS}
+    arm = {"source_train": "all", "select_copy": True}
+    assert first["skill"]["skill_settings"] == {"freeze_epochs": EPOCHS, **arm}
     recs = [json.loads(line) for line in (out / RESULTS_FILE).read_text().splitlines()]
     skill = [r for r in recs if r["arm"] == "skill"]
     assert len(skill) == 2 and all(r["error"] is None for r in skill)
-    assert all(r["skill_settings"] == {"freeze_epochs": EPOCHS} for r in skill)
+    assert all(r["skill_settings"] == {"freeze_epochs": EPOCHS, **arm} for r in skill)
     assert all("skill_settings" not in r for r in recs if r["arm"] == "scratch")
     # The thesis's procedure (the default) does not read them, and says which does.
     with pytest.raises(ValueError, match=f"other settings.*--freeze-epochs {EPOCHS}"):
         _transfer(data_dir, "skill", "2", **kw)
-    # Records written before skill_settings existed froze nothing.
+    # Records written before skill_settings existed froze nothing, trained the
+    # source on the split's training half and did not select the copy.
     old = []
     for r in recs:
         r.pop("skill_settings", None)
         old.append(json.dumps(r))
     (out / RESULTS_FILE).write_text("\n".join(old) + "\n")
-    again = _transfer(data_dir, "skill", "2", **kw)
+    legacy = {"source_train": "split", "select_copy": False}
+    with pytest.raises(ValueError, match="other settings"):
+        _transfer(data_dir, "skill", "2", **kw)
+    again = _transfer(data_dir, "skill", "2", **legacy, **kw)
     assert again["skill"]["run"]["computed"] == 0
-    assert again["skill"]["skill_settings"] == {"freeze_epochs": 0}
+    assert again["skill"]["skill_settings"] == {"freeze_epochs": 0, **legacy}
     # The CLI option reaches the arm: it now refuses the thesis-procedure records.
     args = build_parser().parse_args(
         [

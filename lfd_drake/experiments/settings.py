@@ -100,6 +100,11 @@ DOMAIN_HMMS: tuple[str, ...] = ("source", "refit")
 #: Goal HMM of the object arm: fitted on the limited target demos' latents
 #: (``target``, the default) or on the union's (``combined``).
 OBJECT_HMMS: tuple[str, ...] = ("combined", "target")
+#: What the skill and object arms' source trains on: ``all`` - every source
+#: positive (skill: but the source split's validation quarter, which selects the
+#: source model's epoch); ``split`` - the monitoring split's training half (the
+#: records stored before the option existed).
+SOURCE_TRAINS: tuple[str, ...] = ("all", "split")
 #: Version of the domain adaptation (stored in domain records' ``domain_settings``;
 #: a re-run refuses records of another version). 1: target std floored at 1e-8 x
 #: max, weight decay 1e-5 (records of that code lack ``domain_settings``); 2: std
@@ -248,8 +253,33 @@ class TransferSettings(MonitoringSettings):
         metavar="K",
     )
 
+    #: The skill and object arms' source training demos (one of
+    #: :data:`SOURCE_TRAINS`). Not in :meth:`to_dict`; stored in the arms' own
+    #: settings (records without it: ``split``).
+    source_train: str = _opt(
+        "all",
+        "--setting skill / object: the source trains on every source positive "
+        "(all; skill keeps the source's validation split for its epoch selection) "
+        "or on the monitoring split's training half (split)",
+        choices=SOURCE_TRAINS,
+    )
+    #: Whether the skill arm's copy before fine-tuning is an epoch-selection
+    #: candidate (its records' ``best_epoch`` -1 when kept). Not in
+    #: :meth:`to_dict`; stored in ``skill_settings`` (records without it: False).
+    select_copy: bool = _opt(
+        True,
+        "--setting skill: leave the copied model before fine-tuning out of the "
+        "epoch selection (by default a candidate, best_epoch -1 when kept)",
+        flag="--no-select-copy",
+    )
+
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.source_train not in SOURCE_TRAINS:
+            raise ValueError(
+                f"source_train must be one of {SOURCE_TRAINS}, got "
+                f"{self.source_train!r}"
+            )
         if not self.lr_scale > 0:
             raise ValueError(f"lr_scale must be > 0, got {self.lr_scale}")
         if int(self.freeze_epochs) != self.freeze_epochs or self.freeze_epochs < 0:
@@ -292,11 +322,15 @@ class TransferSettings(MonitoringSettings):
 
     def object_dict(self) -> dict[str, Any]:
         """The object arm's own settings (its records' ``object_settings``)."""
-        return {"hmm": self.object_hmm}
+        return {"hmm": self.object_hmm, "source_train": self.source_train}
 
     def skill_dict(self) -> dict[str, Any]:
         """The skill arm's own settings (its records' ``skill_settings``)."""
-        return {"freeze_epochs": int(self.freeze_epochs)}
+        return {
+            "freeze_epochs": int(self.freeze_epochs),
+            "source_train": self.source_train,
+            "select_copy": bool(self.select_copy),
+        }
 
 
 @dc.dataclass(frozen=True)

@@ -278,10 +278,19 @@ def _check_record(
             json_safe(settings.domain_dict()),
         )
     elif arm == "object":
-        arm_stored = r.get("object_settings", {"hmm": "combined"})
+        arm_stored = {
+            "hmm": "combined",
+            "source_train": "split",
+            **r.get("object_settings", {}),
+        }
         arm_now = json_safe(settings.object_dict())
     elif arm == "skill":
-        arm_stored = r.get("skill_settings", {"freeze_epochs": 0})
+        arm_stored = {
+            "freeze_epochs": 0,
+            "source_train": "split",
+            "select_copy": False,
+            **r.get("skill_settings", {}),
+        }
         arm_now = json_safe(settings.skill_dict())
     arm_ok = arm_stored == arm_now
     stored_settings = upgrade_stored_settings(r.get("settings"))

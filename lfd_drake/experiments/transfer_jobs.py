@@ -43,6 +43,7 @@ __all__ = [
     "pretrain_source",
     "run_transfer_job",
     "scratch_method",
+    "source_indices",
     "target_split",
 ]
 
@@ -120,18 +121,37 @@ def limited_indices(split: dict[str, np.ndarray], limit: int | None) -> np.ndarr
     return np.sort(order if limit is None else order[: int(limit)])
 
 
-def pretrain_source(
-    source: TaskData, seed: int, ms: MonitoringSettings, keep_hmm: bool = False
-) -> tuple[Any, ...]:
-    """The source model of the skill and domain arms: the monitoring experiment's
-    "ours" on the source task at this seed (training split, epoch selection on
-    validation). Returns ``(model, info)``, or ``(model, goal HMM, info)`` with
-    ``keep_hmm``."""
+def source_indices(
+    source: TaskData, seed: int, source_train: str = "split"
+) -> dict[str, np.ndarray]:
+    """The source positives a source model trains on (``train``) and selects its
+    epoch on (``val``): the monitoring split of (source, seed) (``split``), or
+    every positive but that split's validation ones (``all``)."""
     split = split_indices(
         len(source.positives), len(source.near_misses), seed, source.name
     )
-    train = [source.positives[i] for i in split["train"]]
-    val = [source.positives[i] for i in split["val"]]
+    if source_train == "all":
+        rest = np.setdiff1d(np.arange(len(source.positives)), split["val"])
+        return {"train": rest, "val": split["val"]}
+    if source_train == "split":
+        return {"train": split["train"], "val": split["val"]}
+    raise ValueError(f"source_train must be 'all' or 'split', got {source_train!r}")
+
+
+def pretrain_source(
+    source: TaskData,
+    seed: int,
+    ms: MonitoringSettings,
+    keep_hmm: bool = False,
+    source_train: str = "split",
+) -> tuple[Any, ...]:
+    """The source model of the skill and domain arms: the monitoring experiment's
+    "ours" on the source task at this seed, trained on the :func:`source_indices`
+    of ``source_train`` (epoch selection on their ``val``). Returns ``(model,
+    info)``, or ``(model, goal HMM, info)`` with ``keep_hmm``."""
+    idx = source_indices(source, seed, source_train)
+    train = [source.positives[i] for i in idx["train"]]
+    val = [source.positives[i] for i in idx["val"]]
     rep = new_representation(
         "ours", source.mode, derived_seed(seed, source.name, 2), ms
     )
@@ -142,7 +162,7 @@ def pretrain_source(
         "source_best_epoch": info["best_epoch"],
         "source_train_seconds": float(info["train_seconds"]),
         "n_source_train": len(train),
-        "source_train_ids": [source.positive_ids[i] for i in split["train"]],
+        "source_train_ids": [source.positive_ids[i] for i in idx["train"]],
     }
     return (rep, hmm, out) if keep_hmm else (rep, out)
 
@@ -189,14 +209,16 @@ def _adapt_domain(
     return adapted, info, extra
 
 
-def _source_train(source: TaskData, seed: int) -> tuple[list[Any], list[int]]:
-    split = split_indices(
-        len(source.positives), len(source.near_misses), seed, source.name
-    )
-    return (
-        [source.positives[i] for i in split["train"]],
-        [source.positive_ids[i] for i in split["train"]],
-    )
+def _source_train(
+    source: TaskData, seed: int, source_train: str
+) -> tuple[list[Any], list[int]]:
+    """The object arm's source demos: every source positive (``all``) or the
+    monitoring split's training ones (``split``)."""
+    if source_train == "all":
+        idx = np.arange(len(source.positives))
+    else:
+        idx = source_indices(source, seed, "split")["train"]
+    return [source.positives[i] for i in idx], [source.positive_ids[i] for i in idx]
 
 
 @dc.dataclass
@@ -226,13 +248,15 @@ def _arm_source(
     if job.arm == "skill":
         assert source is not None
         t0 = time.perf_counter()
-        model, shared = pretrain_source(source, job.seed, ms)
+        model, shared = pretrain_source(
+            source, job.seed, ms, source_train=settings.source_train
+        )
         shared["source_seconds"] = time.perf_counter() - t0
         shared["skill_settings"] = settings.skill_dict()
         return _ArmSource(shared, model)
     if job.arm == "object":
         assert source is not None
-        src_train, src_ids = _source_train(source, job.seed)
+        src_train, src_ids = _source_train(source, job.seed, settings.source_train)
         shared = {
             "n_source_train": len(src_train),
             "source_train_ids": src_ids,
@@ -297,6 +321,7 @@ def _limit_record(
                 rep.config,
                 lr_scale=settings.lr_scale,
                 freeze_epochs=settings.freeze_epochs,
+                select_copy=settings.select_copy,
             )
         elif job.arm == "object":
             train = object_transfer_demos(arm.train, tgt_train)

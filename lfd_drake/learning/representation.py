@@ -115,6 +115,7 @@ class ThesisModel:
         # Encoder / Decoder fixed for the first ``_freeze_epochs`` epochs.
         self._warm_start = False
         self._freeze_epochs = 0
+        self._select_copy = False
 
     def __repr__(self) -> str:
         return f"ThesisModel({self.config!r})"
@@ -274,6 +275,13 @@ class ThesisModel:
         ]
         with torch.random.fork_rng(devices=[]), _trainable_after(copied):
             torch.manual_seed(cfg.seed + 1)  # dropout masks
+            if self._warm_start and self._select_copy and select_fn is not None:
+                # The copy before fine-tuning is a candidate too (epoch -1).
+                with _eval_mode(net):
+                    self.best_score_ = float(select_fn(self))
+                self.best_epoch_ = -1
+                self.select_history_.append((-1, self.best_score_))
+                best_state = copy.deepcopy(net.state_dict())
             for epoch in range(cfg.epochs):
                 if epoch in (0, freeze):
                     for param in copied:
@@ -378,6 +386,7 @@ class ThesisModel:
         config: ThesisModelConfig | None = None,
         lr_scale: float = 0.2,
         freeze_epochs: int = 0,
+        select_copy: bool = True,
     ) -> ThesisModel:
         """A new model with ``source``'s Encoder and Decoder copied (thesis 8.1).
 
@@ -395,6 +404,10 @@ class ThesisModel:
         the latent, and so the epoch selection's score, stays the copy's), then all
         modules are fine-tuned. ``freeze_epochs >= config.epochs`` never changes
         the copied modules. 0 (the thesis's procedure) fine-tunes from the start.
+
+        ``select_copy``: with a ``select_fn``, the following ``fit`` also scores
+        the copy before any fine-tuning (``select_history_`` epoch -1) and keeps
+        it if no fine-tuned epoch scores at least as well (``best_epoch_ == -1``).
         """
         src_net = source._check_fitted()
         if not (math.isfinite(lr_scale) and lr_scale > 0):
@@ -426,6 +439,7 @@ class ThesisModel:
         model.network_ = net
         model._warm_start = True
         model._freeze_epochs = int(freeze_epochs)
+        model._select_copy = bool(select_copy)
         return model
 
     # ----------------------------------------------------------------- persistence

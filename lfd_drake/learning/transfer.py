@@ -69,20 +69,27 @@ def skill_transfer_model(
     config: ThesisModelConfig | None = None,
     lr_scale: float = FINE_TUNE_LR_SCALE,
     freeze_epochs: int = 0,
+    select_copy: bool = True,
 ) -> ThesisModel:
     """A new :class:`ThesisModel` for the target skill with ``source``'s Encoder and
     Decoder copied, a fresh NSP, and ``config.lr * lr_scale`` as its learning rate
     (thesis 8.1). ``config`` (default: the source's) sets the target's mode, seed,
     epochs, ...; its latent and encoder / decoder sizes must match the source's.
     Call ``fit`` on the target demos to fine-tune; ``freeze_epochs`` holds the copied
-    modules fixed for that many epochs of it first (0: the thesis's procedure)."""
+    modules fixed for that many epochs of it first (0: the thesis's procedure);
+    ``select_copy``: the copy before fine-tuning is an epoch-selection candidate
+    (``best_epoch_ == -1`` when it is kept)."""
     if not isinstance(source, ThesisModel):
         raise TypeError(
             f"skill transfer needs a fitted ThesisModel source, got "
             f"{type(source).__name__}"
         )
     return ThesisModel.from_pretrained_modules(
-        source, config, lr_scale=lr_scale, freeze_epochs=freeze_epochs
+        source,
+        config,
+        lr_scale=lr_scale,
+        freeze_epochs=freeze_epochs,
+        select_copy=select_copy,
     )
 
 
