@@ -45,3 +45,8 @@ cameras:
     label: true
 depth_noise:
   enabled: true
+robot:
+  # The cameras render the Panda at 1000 triangles a mesh, Meshcat at 4000
+  # (a third less CPU a frame; the PCAE features move less than by another
+  # depth-noise draw, docs/performance.md).
+  camera_max_faces: 1000

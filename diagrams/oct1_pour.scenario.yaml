@@ -18,6 +18,10 @@ directives:
 - add_directives:
     file: package://lfd_drake/oct1.dmd.yaml
 robot:
+  # The cameras render the Panda at 1000 triangles a mesh, Meshcat at 4000
+  # (a third less CPU a frame; the PCAE features move less than by another
+  # depth-noise draw, docs/performance.md).
+  camera_max_faces: 1000
   initial_gripper_width: 0.012
 objects:
 - name: oct1

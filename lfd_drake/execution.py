@@ -53,6 +53,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import dataclasses as dc
+import gc
 import json
 import os
 import pickle
@@ -75,6 +76,7 @@ __all__ = [
     "backend_session",
     "choose_backend",
     "exit_on_sigterm",
+    "gc_paused",
     "iter_jobs",
     "read_journal",
     "run_jobs",
@@ -165,6 +167,23 @@ def worker_cache(key: Hashable, factory: Callable[[], T]) -> T:
     except KeyError:
         value = _CACHE[key] = factory()
         return value
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block (restored afterwards).
+
+    For simulations whose Python systems make many short-lived objects: the
+    collector then ran every few hundred allocations, 3-4 % of a rollout's CPU
+    (docs/performance.md). Reference counting still frees everything that is
+    not in a cycle; cycles wait for the next collection after the block."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 @contextlib.contextmanager

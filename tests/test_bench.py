@@ -9,6 +9,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from lfd_drake.resources import scenario_file
@@ -162,3 +163,31 @@ def test_bench_perception_scores_a_drawer_and_names_unknown_objects():
         text=True,
     )
     assert r.returncode != 0 and "nothere.scenario.yaml" in r.stderr
+
+
+def test_bench_features_saves_compares_and_refuses(tmp_path):
+    """The noise-draw yardstick, a saved run compared with itself (distance 0),
+    and the errors: an existing --save, an --against of other views."""
+    from lfd_drake.tools.bench_features import bench_features, feature_distances
+
+    files = [str(scenario_file("box1"))]
+    saved = tmp_path / "f.npz"
+    first = bench_features(files, views=2, save=saved)
+    assert first["views"] == 2 and first["saved"] == str(saved)
+    noise = first["noise_draw"]
+    assert noise["views"] == 2 and noise["unseen_mismatch"] == 0
+    # Another depth-noise draw moves the features, but by much less than their size.
+    assert 0.0 < noise["mean"] <= noise["max"] < 5.0
+    again = bench_features(files, views=2, against=saved)
+    assert again["against"]["mean"] == again["against"]["max"] == 0.0
+    assert again["noise_draw"] == noise  # deterministic
+    assert again["per_object"]["box1"]["against"]["views"] == 2
+    with pytest.raises(FileExistsError, match="save: .*f.npz exists"):
+        bench_features(files, views=2, save=saved)
+    with pytest.raises(ValueError, match="against: .*f.npz holds views of .*box1"):
+        bench_features(files, views=3, against=saved)
+    a = np.array([[0.0, 0.0], [np.nan, 1.0], [3.0, 4.0]])
+    b = np.array([[0.0, 1.0], [1.0, 1.0], [0.0, 0.0]])
+    assert feature_distances(a, b) == {
+        "mean": 3.0, "max": 5.0, "views": 2, "unseen_mismatch": 1
+    }  # fmt: skip

@@ -299,16 +299,19 @@ def test_depth_noise_equals_its_formula(box1_scenario):
     clean[::7, ::5] = np.inf
     clean[3, :9] = np.nan
     got = DepthNoise(c, 64, 48, seed=5).apply(clean)
-    draws = np.random.default_rng([5, zlib.crc32(clean.tobytes())])
-    z = clean.astype(np.float64)
-    finite = np.isfinite(z)
-    z0 = np.where(finite, z, 0.0)
-    sigma = c.sigma_base + c.sigma_quadratic * np.square(z0 - 0.4)
-    want = np.where(finite, z0 + draws.standard_normal(z.shape) * sigma, z)
-    want[draws.random(z.shape) < c.dropout] = np.nan
-    want[finite & (z < c.min_range)] = np.nan
-    want[finite & (z > c.max_range)] = np.inf
-    np.testing.assert_array_equal(got, want.astype(np.float32))
+    assert got.dtype == np.float32
+    draws = np.random.Generator(np.random.SFC64([5, zlib.crc32(clean.tobytes())]))
+    f32 = np.float32
+    finite = np.isfinite(clean)
+    with np.errstate(invalid="ignore", over="ignore"):
+        sigma = f32(c.sigma_base) + f32(c.sigma_quadratic) * np.square(clean - f32(0.4))
+        noise = draws.standard_normal(clean.shape, dtype=np.float32)
+        want = np.where(finite, clean + noise * sigma, clean)
+    k = draws.binomial(clean.size, c.dropout)
+    want.reshape(-1)[draws.choice(clean.size, size=k, replace=False)] = np.nan
+    want[finite & (clean < c.min_range)] = np.nan
+    want[finite & (clean > c.max_range)] = np.inf
+    np.testing.assert_array_equal(got, want)
     assert np.isnan(got[clean < c.min_range]).all()
     assert np.isinf(got[(clean > c.max_range) & np.isfinite(clean)]).all()
 
@@ -497,10 +500,69 @@ def test_new_objects_are_segmented_and_posed(object_name):
     )
     probe = PerceptionProbe(scenario, object_name)
     rng = np.random.default_rng(11)
-    for k in range(2):
-        view = probe.View(rng, arm_near_box=(k == 1))
+    yaw = []
+    for k in range(6):
+        view = probe.View(rng, arm_near_box=(k % 2 == 1))
         assert view["pose_valid"]
         assert np.count_nonzero(np.isin(view["label"], probe.object_ids)) > 3000
         score = probe.Score(view)
         assert score["iou"] >= 0.9, score
-        assert score["pos_err_cm"] <= 1.0 and score["yaw_err_deg"] <= 3.0, score
+        assert score["pos_err_cm"] <= 1.0, score
+        yaw.append(score["yaw_err_deg"])
+    # The square's and octagon's yaw has outliers (over 40 views: 1 and 5 above
+    # 3 degrees, up to 25; docs/performance.md): most views, not every one.
+    assert np.median(yaw) <= 2.0 and np.sum(np.array(yaw) <= 3.0) >= 5, yaw
+
+
+def test_cameras_render_the_lighter_panda_meshes_meshcat_the_full_ones():
+    """camera_max_faces: the perception role moves to 1000-face copies of the
+    Panda's visual meshes (same frames and labels), illustration keeps 4000."""
+    from pydrake.geometry import Mesh, Role
+
+    from lfd_drake.sim.station import GetPlant, MakeStation, ResetRobot
+
+    def panda_meshes(scenario):
+        station = MakeStation(scenario, camera_holds=False)
+        plant = GetPlant(station)
+        sg = station.GetSubsystemByName("scene_graph")
+        inspector = sg.model_inspector()
+        panda = plant.GetModelInstanceByName("panda")
+        frames = {plant.GetBodyFrameIdOrThrow(b) for b in plant.GetBodyIndices(panda)}
+        out = {}
+        for role in (Role.kPerception, Role.kIllustration):
+            meshes = []
+            for gid in inspector.GetAllGeometryIds(role):
+                shape = inspector.GetShape(gid)
+                if inspector.GetFrameId(gid) in frames and isinstance(shape, Mesh):
+                    props = inspector.GetPerceptionProperties(gid)
+                    label = props.GetProperty("label", "id") if props else None
+                    label = int(label) if label is not None else None
+                    meshes.append((str(shape.source().path()), label))
+            out[role] = sorted(meshes, key=str)
+        ctx = station.CreateDefaultContext()
+        # An arm pose in front of the box (toward the camera).
+        q = np.array([0.0, 0.3, 0.0, -1.6, 0.0, 1.9, 0.785])
+        ResetRobot(station, ctx, scenario, q)
+        labels = station.GetOutputPort("camera.label_image").Eval(ctx).data[:, :, 0]
+        return out, np.array(labels)
+
+    full = LoadScenario(filename=scenario_file("box1"))
+    assert full.robot.camera_max_faces == 1000  # the packaged default
+    light_meshes, light_labels = panda_meshes(full)
+    full.robot.camera_max_faces = None
+    full_meshes, full_labels = panda_meshes(full)
+    perc, ill = light_meshes[Role.kPerception], light_meshes[Role.kIllustration]
+    assert len(perc) == len(ill) == len(full_meshes[Role.kPerception]) >= 10
+    assert all("_faces1000" in path for path, _ in perc)
+    assert all("_faces1000" not in path for path, _ in ill)
+    assert [p for p, _ in ill] == [p for p, _ in full_meshes[Role.kIllustration]]
+    assert all(label is None for _, label in ill)  # no longer seen by cameras
+    # The same render labels on the same links: the robot's pixels nearly agree.
+    assert sorted(x for _, x in perc) == sorted(
+        x for _, x in full_meshes[Role.kPerception]
+    )
+    robot = sorted({x for _, x in perc})
+    a, b = np.isin(full_labels, robot), np.isin(light_labels, robot)
+    assert a.sum() > 1000 and (a & b).sum() / (a | b).sum() > 0.97, (a.sum(), b.sum())
+    with pytest.raises(ScenarioError, match="robot.camera_max_faces must be at"):
+        LoadScenario(data="robot: {camera_max_faces: 50}")

@@ -142,10 +142,15 @@ def footprint_height(
     k = np.floor(z / slice_height).astype(np.int64)
     k_max = int(max(k.max(), 0))
     areas = np.zeros(k_max + 1)
-    for i in np.unique(k[k >= 0]):
-        S = P[k == i, :2]
-        if len(S) < 3:
+    # The slices' points in their cloud order (a stable sort, split once).
+    order = np.argsort(k, kind="stable")
+    k_sorted = k[order]
+    slices, starts = np.unique(k_sorted, return_index=True)
+    ends = np.append(starts[1:], len(k_sorted))
+    for i, a, b in zip(slices, starts, ends, strict=True):
+        if i < 0 or b - a < 3:
             continue
+        S = P[order[a:b], :2]
         try:
             areas[i] = ConvexHull(S).volume  # 2-D "volume" is the area
         except Exception:  # collinear slice

@@ -210,14 +210,15 @@ class ObjectSegmenter(LeafSystem):
             robot = self._robot_lut[lab]
             valid &= ~robot
             robot &= finite
-        idx = np.flatnonzero(valid)
         X = X_WC.GetAsMatrix4().astype(np.float32)
-        # Height first (one dot product a point): most pixels are table.
-        z_W = self._height_rays(X)[idx] * z[idx] + X[2, 3]
-        above = z_W > c.table_height + c.table_tolerance
-        if c.max_object_height is not None:
-            above &= z_W < c.table_height + c.max_object_height
-        idx = idx[above]
+        # Height first (one multiply-add a pixel, on the whole image: cheaper
+        # than gathering the valid ones first): most pixels are table.
+        with np.errstate(invalid="ignore", over="ignore"):
+            z_W = self._height_rays(X) * z + X[2, 3]
+            valid &= z_W > c.table_height + c.table_tolerance
+            if c.max_object_height is not None:
+                valid &= z_W < c.table_height + c.max_object_height
+        idx = np.flatnonzero(valid)
         p_W = ((self._rays[idx] * z[idx, None]) @ X[:3, :3].T + X[:3, 3]).astype(
             np.float64
         )

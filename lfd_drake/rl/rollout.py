@@ -57,7 +57,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from lfd_drake.demos.episode import AddEpisodeStation
 from lfd_drake.demos.outcome import LabelOutcome
 from lfd_drake.demos.recorder import KEYFRAME_SAMPLE_DELAY
-from lfd_drake.execution import worker_cache
+from lfd_drake.execution import gc_paused, worker_cache
 from lfd_drake.learning.goal_model import GoalHMM, MonitorResult
 from lfd_drake.learning.protocols import Representation, StateValues
 from lfd_drake.learning.reward import episode_return, forward_beliefs, step_rewards
@@ -519,7 +519,8 @@ class RolloutDiagram:
         times = self._FrameTimes(rollout, t_end, record_frames)
         self.simulator.Initialize()
         checks = self._CheckTimes(rollout, t_end, early_stop)
-        Z, ok, stop = self._Simulate(context, times, checks, t_end, early_stop)
+        with gc_paused():
+            Z, ok, stop = self._Simulate(context, times, checks, t_end, early_stop)
         ret, verdict, n_frames, n_observed = self._Judge(context, Z, ok, t_end, stop)
         frames = None
         if record_frames or self.mode == "keyframe":

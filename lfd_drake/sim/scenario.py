@@ -109,6 +109,11 @@ class RobotConfig:
     #: every frame (software rendering here: fewer is faster; 1000 moves the
     #: PCAE features by what another depth-noise draw does, docs/performance.md).
     visual_max_faces: int = VISUAL_MAX_FACES
+    #: Triangles per mesh of the Panda the cameras render (copies of the visual
+    #: meshes with the perception role; Meshcat keeps ``visual_max_faces``).
+    #: ``None``: the cameras see the visual meshes. 1000 against 4000 moves the
+    #: PCAE features less than another depth-noise draw (docs/performance.md).
+    camera_max_faces: int | None = None
 
 
 @dc.dataclass
@@ -200,6 +205,13 @@ def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
             f"{where}: robot.home_q must have 7 entries, "
             f"got {len(scenario.robot.home_q)}"
         )
+    for field in ("visual_max_faces", "camera_max_faces"):
+        faces = getattr(scenario.robot, field)
+        if faces is not None and faces < 100:
+            raise ScenarioError(
+                f"{where}: robot.{field} must be at least 100 triangles a mesh, "
+                f"got {faces}"
+            )
     names = set()
     for i, obj in enumerate(scenario.objects):
         field = f"objects[{i}]"

@@ -86,6 +86,7 @@ from pydrake.systems.sensors import (
 from pydrake.visualization import ApplyVisualizationConfig
 
 from lfd_drake.resources import models_dir
+from lfd_drake.sim.camera_meshes import UseCameraMeshes
 from lfd_drake.sim.panda import (
     ARM_JOINTS,
     FINGER_JOINTS,
@@ -202,27 +203,36 @@ class DepthNoise(LeafSystem):
         )
 
     def apply(self, clean: np.ndarray) -> np.ndarray:
-        """The noisy version of a clean (H, W) depth image [m], as float32."""
+        """The noisy version of a clean (H, W) depth image [m], as float32.
+
+        In float32 throughout (the draws too): a tenth of a micrometre of
+        rounding on noise of a millimetre or more, at under half the cost of
+        float64."""
         c = self._config
         clean = np.ascontiguousarray(clean, dtype=np.float32)
-        key = zlib.crc32(clean)
-        rng = np.random.default_rng([self._seed, key])
-        finite = np.isfinite(clean)
-        z = clean.astype(np.float64)
-        np.copyto(z, 0.0, where=~finite)
-        # sigma_base + sigma_quadratic (z - 0.4)^2, in place (float64).
-        sigma = np.subtract(z, 0.4)
-        np.square(sigma, out=sigma)
-        sigma *= c.sigma_quadratic
-        sigma += c.sigma_base
-        noisy64 = rng.standard_normal(z.shape)
-        noisy64 *= sigma
-        noisy64 += z
-        noisy = noisy64.astype(np.float32)
-        np.copyto(noisy, clean, where=~finite)
-        noisy[rng.random(z.shape) < c.dropout] = np.nan
-        noisy[finite & (z < c.min_range)] = np.nan
-        noisy[finite & (z > c.max_range)] = np.inf
+        # SFC64: a quarter faster than numpy's default PCG64 for these draws.
+        rng = np.random.Generator(np.random.SFC64([self._seed, zlib.crc32(clean)]))
+        f32 = np.float32
+        with np.errstate(invalid="ignore", over="ignore"):
+            # clean + N(0, 1) (sigma_base + sigma_quadratic (clean - 0.4)^2).
+            sigma = np.subtract(clean, f32(0.4))
+            np.square(sigma, out=sigma)
+            sigma *= f32(c.sigma_quadratic)
+            sigma += f32(c.sigma_base)
+            noisy = rng.standard_normal(clean.shape, dtype=np.float32)
+            noisy *= sigma
+            noisy += clean
+            # No return stays as rendered (NaN, inf), then drop-outs and range.
+            finite = np.isfinite(clean)
+            np.copyto(noisy, clean, where=~finite)
+            # Drop-outs: Binomial(n, dropout) pixels, uniformly without
+            # replacement (independent Bernoulli(dropout) pixels, a few thousand
+            # draws instead of one a pixel).
+            n = clean.size
+            k = int(rng.binomial(n, c.dropout)) if c.dropout > 0 else 0
+            noisy.reshape(-1)[rng.choice(n, size=k, replace=False)] = np.nan
+            noisy[clean < f32(c.min_range)] = np.nan
+            noisy[finite & (clean > f32(c.max_range))] = np.inf
         return noisy
 
     def _CalcNoisy(self, context: Context, output: AbstractValue) -> None:
@@ -585,6 +595,13 @@ def MakeStation(
         ) from e
     _add_ee_frame(plant, panda, scenario)
     plant.Finalize()
+    UseCameraMeshes(
+        plant,
+        scene_graph,
+        panda,
+        scenario.robot.visual_max_faces,
+        scenario.robot.camera_max_faces,
+    )
 
     inputs: dict = {}
     outputs: dict = {}

@@ -262,7 +262,7 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
         raise ValueError(f"unknown benchmark '{what}' (one of {', '.join(BENCHMARKS)})")
     scenario = scenario_path(s.scenario)
     workers = worker_counts(s.workers) if what == "rollouts" else []
-    objects = _object_scenarios(s.objects) if what == "perception" else []
+    objects = _object_scenarios(s.objects) if what in ("perception", "features") else []
     # Rollouts spread over worker processes: no pinning unless asked.
     default_cores = 0 if what == "rollouts" else 1
     cores = _pin_cores(default_cores if s.cores is None else s.cores)
@@ -299,6 +299,17 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
         )
     elif what == "station":
         results = bench_station(scenario, seconds=s.seconds, seed=s.seed)
+    elif what == "features":
+        from lfd_drake.tools.bench_features import bench_features
+
+        results = bench_features(
+            objects,
+            views=s.views,
+            seed=s.seed,
+            pcae_path=s.pcae,
+            save=s.save,
+            against=s.against,
+        )
     elif what == "pour":
         from lfd_drake.tools.pour_sweep import bench_pour
 

@@ -28,7 +28,14 @@ __all__ = [
 ]
 
 #: What ``bench`` measures (:func:`lfd_drake.tools.bench.run_benchmark`).
-BENCHMARKS: tuple[str, ...] = ("station", "perception", "rollouts", "train", "pour")
+BENCHMARKS: tuple[str, ...] = (
+    "station",
+    "perception",
+    "features",
+    "rollouts",
+    "train",
+    "pour",
+)
 #: Help of the ``--scenario`` options.
 SCENARIO_HELP = "packaged scenario name (box1, box1_fast, ...) or a scenario file"
 #: Argument group of the rollout and training benchmarks' options.
@@ -109,12 +116,20 @@ class BenchSettings:
     scenario: str = _opt("box1", SCENARIO_HELP, parse=scenario_path)
     seconds: float = _opt(5.0, "station: simulated seconds", positive=True)
     seed: int = _opt(0, "seed")
-    views: int = _opt(16, "perception: views each", min=1)
+    views: int = _opt(16, "perception, features: views each", min=1)
     pcae: str | None = _opt(None, "perception: PCAE weights file, or task | generic")
     objects: str = _opt(
         "box1,box2",
-        "perception: scenarios by name (diagrams/NAME.scenario.yaml), e.g. "
-        "box1,box2,sqr1,oct1,drawer or the Pour containers bowl,oct1_pour",
+        "perception, features: scenarios by name (diagrams/NAME.scenario.yaml), "
+        "e.g. box1,box2,sqr1,oct1,drawer or the Pour containers bowl,oct1_pour",
+    )
+    save: str | None = _opt(
+        None, "features: write the features to this .npz", metavar="FILE"
+    )
+    against: str | None = _opt(
+        None,
+        "features: compare with the features a run with --save wrote",
+        metavar="FILE",
     )
     #: ``None``: 1, or 0 (no pinning) for ``rollouts`` (spread over processes).
     cores: int | None = _opt(
