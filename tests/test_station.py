@@ -262,7 +262,7 @@ def test_camera_sees_the_box(box1_scenario):
 
 
 def test_depth_noise_is_seeded_and_kinect_like(box1_scenario):
-    from lfd_drake.sim.station import DepthNoise
+    from lfd_drake.sim.depth_noise import DepthNoise
 
     noise = box1_scenario.depth_noise
     system = DepthNoise(noise, 64, 48, seed=5)
@@ -291,7 +291,7 @@ def test_depth_noise_equals_its_formula(box1_scenario):
     """The in-place computation is the documented model, number for number."""
     import zlib
 
-    from lfd_drake.sim.station import DepthNoise
+    from lfd_drake.sim.depth_noise import DepthNoise
 
     c = box1_scenario.depth_noise
     rng = np.random.default_rng(0)

@@ -79,9 +79,9 @@ def bench_features(
     """
     if save is not None and Path(save).exists():
         raise FileExistsError(f"save: {save} exists; choose another file")
-    old = _load(against, scenario_files, views, seed) if against is not None else None
-    pcae = LoadPcae(pcae_path)
     names = [Path(f).name.removesuffix(".scenario.yaml") for f in scenario_files]
+    old = _load(against, names, views, seed) if against is not None else None
+    pcae = LoadPcae(pcae_path)
     now, other = [], []
     for f in scenario_files:
         now += _views(f, 0, views, seed, pcae)
@@ -119,8 +119,9 @@ def bench_features(
     return out
 
 
-def _load(path, scenario_files: list[str], views: int, seed: int) -> np.ndarray:
-    names = [Path(f).name.removesuffix(".scenario.yaml") for f in scenario_files]
+def _load(path, names: list[str], views: int, seed: int) -> np.ndarray:
+    """The features saved in ``path``, checked to be ``views`` views of each of
+    the objects ``names`` at ``seed``."""
     try:
         with np.load(path) as z:
             fmt, feats = str(z["format"]), np.asarray(z["features"])
