@@ -309,6 +309,66 @@ def test_experiment_rl_is_registered_and_parses():
     assert out["ours"]["monitoring_accuracy_during_rl"]["mean"] == 0.75
     assert out["pca"] == {"n_runs": 0}
     assert "0.50±0.50" in format_table(out)
+    # Figure 7.6 is over the greedy executions; records without it give n = 0.
+    assert out["ours"]["greedy_monitoring_accuracy"]["n"] == 0
+    recs[0]["greedy_monitoring_accuracy"] = 0.25
+    assert summarize(recs, ["ours"])["ours"]["greedy_monitoring_accuracy"] == {
+        "mean": 0.25,
+        "std": 0.0,
+        "n": 1,
+    }
+
+
+def test_rl_panels_settings_and_figures(tmp_path):
+    """--objects / --skills: one experiment per (object, skill), each with its
+    object's scenario unless another was given; the panel figures draw."""
+    from lfd_drake.cli import build_parser
+    from lfd_drake.cli.options import from_args
+    from lfd_drake.experiments.reinforcement_report import (
+        plot_monitoring_panels,
+        plot_success_panels,
+        summarize,
+    )
+    from lfd_drake.experiments.settings import RlRun, RlSettings
+    from lfd_drake.resources import scenario_file
+
+    argv = ["experiment", "rl", "--out", str(tmp_path), "--objects", "box1,box2"]
+    run = from_args(RlRun, build_parser().parse_args([*argv, "--skills", "close"]))
+    s = RlSettings(mode="keyframe")
+    assert run.panels(s) == [("box1", "close"), ("box2", "close")]
+    assert RlRun(out="x").panels(s) == []
+    assert RlRun(out="x", skills="close,open").panels(s) == [
+        ("box1", "close"),
+        ("box1", "open"),
+    ]
+    with pytest.raises(ValueError, match="--skills: 'pour'"):
+        RlRun(out="x", skills="pour").panels(s)
+    b2 = s.with_task("box2", "close")
+    assert (b2.task, b2.scenario_file) == (
+        "box2_close_keyframe",
+        str(scenario_file("box2")),
+    )
+    fast = dc.replace(s, scenario_file=str(scenario_file("box1_fast")))
+    assert fast.with_task("box2", "open").scenario_file == fast.scenario_file
+    rec = {
+        "method": "ours",
+        "seed": 0,
+        "greedy_success": [0.0, 1.0],
+        "greedy_return": [1.0, 2.0],
+        "initial_success": 0.0,
+        "final_success": 1.0,
+        "monitoring_accuracy_during_rl": 0.9,
+        "greedy_monitoring_accuracy": 1.0,
+        "seconds": 1.0,
+    }
+    panels = {t: summarize([rec], ["ours", "pca"]) for t in ("box1", "box2")}
+    plot_success_panels(panels, tmp_path / "s.png")
+    plot_monitoring_panels(panels, tmp_path / "m.png")
+    import matplotlib.image as mpimg
+
+    h, w = mpimg.imread(tmp_path / "s.png").shape[:2]
+    assert w > 1.8 * h  # two panels side by side
+    assert (tmp_path / "m.png").stat().st_size > 1000
 
 
 def test_early_stop_extrapolates_the_return(short, monkeypatch):

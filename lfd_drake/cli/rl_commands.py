@@ -13,7 +13,7 @@ from typing import Any
 from pydrake.geometry import StartMeshcat
 
 from lfd_drake.cli.options import from_args
-from lfd_drake.experiments.reinforcement import run_rl_experiment
+from lfd_drake.experiments.reinforcement import run_rl_panels
 from lfd_drake.experiments.reinforcement_report import format_table
 from lfd_drake.experiments.reward_ranking import format_ranking, reward_ranking
 from lfd_drake.experiments.scenario import run_scripted_reference, run_skill_scenario
@@ -49,13 +49,15 @@ def rl_settings(args: argparse.Namespace, **overrides: Any) -> RlSettings:
 def rl_main(args: argparse.Namespace) -> int:
     """``lfd-drake experiment rl ...``; 1 if a run failed."""
     run = from_args(RlRun, args)
-    summary = run_rl_experiment(
+    summary = run_rl_panels(
         rl_settings(args), run, progress=not (args.quiet or args.json)
     )
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(format_table(summary["methods"]), end="")
+        for task, panel in summary.get("panels", {summary["task"]: summary}).items():
+            print(task)
+            print(format_table(panel["methods"]), end="")
         print(f"results in {run.out}")
     for e in summary["errors"]:
         print(f"error: {e['method']} / seed {e['seed']}: {e['error']}", file=sys.stderr)

@@ -58,7 +58,9 @@ from lfd_drake.experiments.common import out_lock
 from lfd_drake.experiments.reinforcement_report import (
     format_table,
     plot_monitoring,
+    plot_monitoring_panels,
     plot_success,
+    plot_success_panels,
     summarize,
 )
 from lfd_drake.experiments.runner import Resumable, run_resumable
@@ -87,6 +89,7 @@ __all__ = [
     "rollout_scenario",
     "run_one",
     "run_rl_experiment",
+    "run_rl_panels",
     "train_goal_model",
 ]
 
@@ -473,5 +476,45 @@ def run_rl_experiment(
         title = f"{settings.task}: greedy success during RL"
         plot_success(per_method, out / FIG_SUCCESS, title)
         plot_monitoring(per_method, out / FIG_MONITORING, settings.task)
+        summary["figures"] = [str(out / FIG_SUCCESS), str(out / FIG_MONITORING)]
+    return summary
+
+
+def run_rl_panels(
+    settings: RlSettings, run: RlRun, *, progress: bool = True
+) -> dict[str, Any]:
+    """One :func:`run_rl_experiment` per ``(object, skill)`` of
+    :meth:`RlRun.panels` (``--objects`` / ``--skills``), each into
+    ``OUT/{object}_{skill}``, and the combined ``summary.json`` (``panels``: the
+    experiments' summaries by task), ``table.txt`` and figures, one panel per
+    experiment (thesis Figures 7.3 / 7.5 and 7.6). Resumable as each experiment is.
+    Without ``--objects`` / ``--skills``: :func:`run_rl_experiment`."""
+    pairs = run.panels(settings)
+    if not pairs:
+        return run_rl_experiment(settings, run, progress=progress)
+    out = Path(run.out)
+    panels: dict[str, Any] = {}
+    for obj, skill in pairs:
+        sub_settings = settings.with_task(obj, skill)
+        sub_run = dc.replace(
+            run, out=str(out / f"{obj}_{skill}"), objects="", skills=""
+        )
+        panels[sub_settings.task] = run_rl_experiment(
+            sub_settings, sub_run, progress=progress
+        )
+    summary = {
+        "panels": panels,
+        "errors": [e for p in panels.values() for e in p["errors"]],
+        "seconds": sum(p["seconds"] for p in panels.values()),
+    }
+    table = "".join(
+        f"{task}\n{format_table(p['methods'])}\n" for task, p in panels.items()
+    )
+    atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2))
+    atomic_write_text(out / TABLE_FILE, table)
+    if run.plots:
+        by_title = {task: p["methods"] for task, p in panels.items()}
+        plot_success_panels(by_title, out / FIG_SUCCESS)
+        plot_monitoring_panels(by_title, out / FIG_MONITORING)
         summary["figures"] = [str(out / FIG_SUCCESS), str(out / FIG_MONITORING)]
     return summary

@@ -18,14 +18,17 @@ __all__ = [
     "format_table",
     "plot_lid_angles",
     "plot_monitoring",
+    "plot_monitoring_panels",
     "plot_success",
+    "plot_success_panels",
     "summarize",
 ]
 
 
 def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict:
     """Per method: greedy success ratio per checkpoint (mean / std over runs,
-    ``ddof = 0``), initial / final success, monitoring accuracy during RL."""
+    ``ddof = 0``), initial / final success, the monitor's accuracy during RL over
+    every execution and over the greedy ones (thesis Figure 7.6)."""
     out: dict[str, Any] = {}
     for m in methods:
         rs = [r for r in records if r["method"] == m and not r.get("error")]
@@ -46,6 +49,9 @@ def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict
             "monitoring_accuracy_during_rl": mean_std(
                 [r["monitoring_accuracy_during_rl"] for r in rs]
             ),
+            "greedy_monitoring_accuracy": mean_std(
+                [r.get("greedy_monitoring_accuracy") for r in rs]
+            ),
             "seconds": mean_std([r["seconds"] for r in rs]),
         }
     return out
@@ -54,11 +60,17 @@ def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict
 def format_table(summary: dict[str, Any]) -> str:
     """Printed table: per method, success per checkpoint and monitoring accuracy."""
     rows = [
-        ["method", "runs", "greedy success per episode (0 = before RL)", "mon. acc"]
+        [
+            "method",
+            "runs",
+            "greedy success per episode (0 = before RL)",
+            "mon. acc (all)",
+            "mon. acc (greedy)",
+        ]
     ]
     for m, s in summary.items():
         if not s.get("n_runs"):
-            rows.append([m, "0", "-", "-"])
+            rows.append([m, "0", "-", "-", "-"])
             continue
         curve = " ".join(
             f"{a:.2f}±{b:.2f}"
@@ -66,13 +78,16 @@ def format_table(summary: dict[str, Any]) -> str:
                 s["greedy_success_mean"], s["greedy_success_std"], strict=True
             )
         )
-        acc = s["monitoring_accuracy_during_rl"]
+        accs = [
+            s["monitoring_accuracy_during_rl"],
+            s.get("greedy_monitoring_accuracy") or {"n": 0},
+        ]
         rows.append(
             [
                 m,
                 str(s["n_runs"]),
                 curve,
-                f"{acc['mean']:.2f}±{acc['std']:.2f}" if acc["n"] else "-",
+                *(f"{a['mean']:.2f}±{a['std']:.2f}" if a["n"] else "-" for a in accs),
             ]
         )
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -83,14 +98,8 @@ def format_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
-    """Greedy success ratio over episodes with a +-1 std band per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.8))
+def _success_axes(ax: Any, summary: dict[str, Any], title: str) -> None:
+    """One panel: greedy success ratio over episodes, a +-1 std band per method."""
     for m, s in summary.items():
         if not s.get("n_runs"):
             continue
@@ -107,6 +116,26 @@ def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
+
+
+def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
+    """Greedy success ratio over episodes with a +-1 std band per method."""
+    plot_success_panels({title: summary}, path)
+
+
+def plot_success_panels(panels: dict[str, dict[str, Any]], path: Path) -> None:
+    """:func:`plot_success` side by side, one panel per ``{title: summary}``
+    (thesis Figures 7.3 / 7.5: one panel per skill or object)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(6 * len(panels), 3.8), squeeze=False
+    )
+    for ax, (title, summary) in zip(axes[0], panels.items(), strict=True):
+        _success_axes(ax, summary, title)
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
     plt.close(fig)
@@ -114,23 +143,43 @@ def plot_success(summary: dict[str, Any], path: Path, title: str) -> None:
 
 def plot_monitoring(summary: dict[str, Any], path: Path, title: str) -> None:
     """Monitoring accuracy during RL per method (mean, std error bar)."""
+    plot_monitoring_panels({title: summary}, path)
+
+
+def plot_monitoring_panels(panels: dict[str, dict[str, Any]], path: Path) -> None:
+    """Figure 7.6: per panel (``{title: summary}``) and method, the monitor's
+    accuracy over the greedy executions and over every execution during RL
+    (mean over runs, one std error bar)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [m for m, s in summary.items() if s.get("n_runs")]
-    acc = [summary[m]["monitoring_accuracy_during_rl"] for m in names]
-    fig, ax = plt.subplots(figsize=(4.5, 3.5))
-    ax.bar(
-        names,
-        [a["mean"] or 0.0 for a in acc],
-        yerr=[a["std"] or 0.0 for a in acc],
-        capsize=4,
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(4.5 * len(panels), 3.5), squeeze=False
     )
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("monitoring accuracy during RL")
-    ax.set_title(title)
+    kinds = (
+        ("greedy_monitoring_accuracy", "greedy executions"),
+        ("monitoring_accuracy_during_rl", "all executions"),
+    )
+    for ax, (title, summary) in zip(axes[0], panels.items(), strict=True):
+        names = [m for m, s in summary.items() if s.get("n_runs")]
+        x = np.arange(len(names))
+        for k, (key, label) in enumerate(kinds):
+            acc = [summary[m].get(key) or {"mean": None, "std": None} for m in names]
+            ax.bar(
+                x + (k - 0.5) * 0.38,
+                [a["mean"] or 0.0 for a in acc],
+                0.38,
+                yerr=[a["std"] or 0.0 for a in acc],
+                capsize=3,
+                label=label,
+            )
+        ax.set_xticks(x, names)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("monitoring accuracy during RL")
+        ax.set_title(title)
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
     plt.close(fig)

@@ -442,6 +442,17 @@ class RlSettings:
     def task(self) -> str:
         return f"{self.object}_{self.skill}_{self.mode}"
 
+    def with_task(self, object: str, skill: str) -> RlSettings:
+        """These settings for another object and skill; a scenario file that was
+        the object's own becomes the new object's."""
+        own = self.scenario_file == str(diagrams_dir() / f"{self.object}.scenario.yaml")
+        return dc.replace(
+            self,
+            object=object,
+            skill=skill,
+            scenario_file="" if own else self.scenario_file,
+        )
+
     def goal_model(self) -> GoalModelSettings:
         """The goal-model training options of this run."""
         return GoalModelSettings(
@@ -564,6 +575,22 @@ class RlRun(Execution):
         min=1,
     )
     plots: bool = _opt(True, "write no figures", flag="--no-plots")
+    #: Several experiments in one command, one panel of the figures each (thesis
+    #: Figure 7.5: ``--objects box1,box2``; 7.3: ``--skills close,open``): each in
+    #: ``OUT/{object}_{skill}``, the combined summary, table and figures in OUT.
+    objects: str = _opt("", "comma-separated objects, one experiment each")
+    skills: str = _opt("", "comma-separated skills, one experiment each")
+
+    def panels(self, settings: RlSettings) -> list[tuple[str, str]]:
+        """The ``(object, skill)`` pairs to run (``[]``: ``settings``' own only)."""
+        if not (self.objects or self.skills):
+            return []
+        objects = [o for o in self.objects.split(",") if o] or [settings.object]
+        skills = [k for k in self.skills.split(",") if k] or [settings.skill]
+        for k in skills:
+            if k not in ("open", "close"):
+                raise ValueError(f"--skills: {k!r} is not 'open' or 'close'")
+        return [(o, k) for o in objects for k in skills]
 
 
 @dc.dataclass(frozen=True, kw_only=True)

@@ -71,11 +71,14 @@ IMPERFECT_SWEEP_TO: dict[str, tuple[float, float]] = {
 #: The keyframe teacher's ranges. Its careful sweep ends at rest, but the lid
 #: keeps moving: with close at 1.56-1.64 rad 5 of 6 box1 demos (and 13 of 15
 #: rollouts of their keyframe model) closed the lid, so the initial policy had
-#: nothing to learn. At 1.66-1.74 all 6 box1 and all 6 box2 demos fail (the lid
-#: falls back open), 0.1 rad short of the successes.
+#: nothing to learn; at 1.66-1.74 no demo and none of the first 18 exploration
+#: rollouts on box1 closed it. 1.61-1.69 was chosen by a criterion on the initial
+#: policy alone, fixed before any RL run with it: its greedy execution fails on
+#: box1 and box2 while some of its initial exploration (x 8) succeeds (of 20
+#: rollouts each: box1 4, box2 5; 1 of 5 box1 demos closed the lid, no box2 demo).
 IMPERFECT_SWEEP_TO_KEYFRAME: dict[str, tuple[float, float]] = {
     "open": (1.42, 1.50),
-    "close": (1.66, 1.74),
+    "close": (1.61, 1.69),
 }
 
 
