@@ -245,3 +245,12 @@ def test_filter_survives_a_fall_back_to_the_start() -> None:
     for x in X:
         b = filt.step(x)
     np.testing.assert_allclose(b, P[-1], atol=1e-12)
+
+
+def test_ranking_auc_counts_pairs_and_ties():
+    from lfd_drake.learning.reward import ranking_auc
+
+    # successes 3, 2 against failures 1, 2: three pairs above, one tie.
+    assert ranking_auc([1, 0, 1, 0], [3.0, 1.0, 2.0, 2.0]) == 0.875
+    assert ranking_auc([0, 1], [2.0, 1.0]) == 0.0
+    assert ranking_auc([1, 1], [1.0, 2.0]) is None

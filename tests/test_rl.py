@@ -281,7 +281,22 @@ def test_experiment_rl_is_registered_and_parses():
     s = rl_settings(args)
     assert (s.skill, s.mode, s.n_episodes, s.n_rollouts) == ("close", "keyframe", 3, 5)
     assert s == RlSettings.quick(skill="close", mode="keyframe", n_episodes=3)
+    # Keyframe --quick keeps the full goal model; continuous --quick does not.
+    assert (s.positives, s.epochs) == (8, 400)
+    assert (RlSettings.quick().positives, RlSettings.quick().epochs) == (3, 40)
     assert RlSettings().n_episodes == 5 and RlSettings().n_rollouts == 6
+    scales = {
+        (m, k): RlSettings(mode=m, skill=k).exploration_scale
+        for m in ("continuous", "keyframe")
+        for k in ("open", "close")
+    }
+    assert scales == {
+        ("continuous", "open"): 2.0,
+        ("continuous", "close"): 2.0,
+        ("keyframe", "open"): 2.0,
+        ("keyframe", "close"): 8.0,
+    }
+    assert RlSettings(mode="keyframe", exploration_scale=3.0).exploration_scale == 3
     # --scenario: a packaged name or a file, both as the packaged file's path.
     packaged = str(scenario_file("box1_fast"))
     for given in ("box1_fast", packaged):

@@ -101,7 +101,7 @@ def _add_rl_settings(p: argparse.ArgumentParser, *, exclude: tuple = ()) -> None
         "--quick",
         action="store_true",
         help="a small version: 3 + 3 demos, 40 epochs, 3 episodes x 5 rollouts "
-        "(the options given still apply)",
+        "(keyframe: 8 positives, 400 epochs; the options given still apply)",
     )
     add_options(p, RlSettings, exclude=exclude, title="run settings")
 

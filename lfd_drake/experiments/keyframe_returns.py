@@ -54,7 +54,12 @@ from lfd_drake.experiments.settings import RlSettings
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_model import GoalHMM
 from lfd_drake.learning.goal_store import LoadGoalModel, SaveGoalModel
-from lfd_drake.learning.reward import MrpValues, forward_beliefs, step_rewards
+from lfd_drake.learning.reward import (
+    MrpValues,
+    forward_beliefs,
+    ranking_auc,
+    step_rewards,
+)
 from lfd_drake.rl import ActionDemosFromDataset, FitActionModel
 from lfd_drake.rl.rollout import RolloutDiagram
 
@@ -137,16 +142,6 @@ def _fewer(train_latents: Sequence[np.ndarray], seed: int) -> GoalParts:
     return GoalParts(goal.hmm_, np.asarray(values.values_, float), goal)
 
 
-def _auc(labels: np.ndarray, scores: np.ndarray) -> float | None:
-    """ROC AUC (ties count one half); None without both classes."""
-    pos, neg = scores[labels], scores[~labels]
-    if not len(pos) or not len(neg):
-        return None
-    greater = (pos[:, None] > neg[None, :]).sum()
-    ties = (pos[:, None] == neg[None, :]).sum()
-    return float((greater + 0.5 * ties) / (len(pos) * len(neg)))
-
-
 def score_returns(
     rollouts: Sequence[dict[str, Any]],
     goals: dict[str, GoalParts],
@@ -164,7 +159,7 @@ def score_returns(
                 Z = np.asarray(r["latent"], float)[:cut]
                 ok = np.asarray(r["valid"], bool)[:cut]
                 scores.append(fn(goals[which], Z, ok) if ok.any() else -np.inf)
-            out[frames][name] = _auc(labels, np.asarray(scores))
+            out[frames][name] = ranking_auc(labels, scores)
     return out
 
 

@@ -69,6 +69,7 @@ from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
+from lfd_drake.learning.reward import ranking_auc
 from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity, PcaeMismatch
 from lfd_drake.rl import (
     FitActionModel,
@@ -317,6 +318,7 @@ def run_one(
         "final_success": report["greedy_success"][-1],
         "monitoring_accuracy_during_rl": report["monitoring_accuracy_during_rl"],
         "greedy_monitoring_accuracy": report["greedy_monitoring_accuracy"],
+        "return_auc": report["return_auc"],
         "replays": report["html"] or report["replays"],
         "greedy_lid_angle": [rs[0].get("lid_angle") for rs in report["checkpoints"]],
         "trajectories": report["replays"],
@@ -425,6 +427,21 @@ def _resumable(
     )
 
 
+def _with_return_auc(record: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """``record`` with ``return_auc``; records stored before it existed get it
+    from their run's ``rl_state.json`` (every execution's return and outcome)."""
+    if "return_auc" in record or record.get("error"):
+        return record
+    path = run_dir / "rl_state.json"
+    if not path.exists():
+        return {**record, "return_auc": None}
+    state = json.loads(path.read_text())
+    every = [r for rs in state["checkpoints"] + state["episodes"] for r in rs]
+    ok = [r for r in every if not r.get("failed")]
+    auc = ranking_auc([bool(r["success"]) for r in ok], [r["return"] for r in ok])
+    return {**record, "return_auc": auc}
+
+
 def run_rl_experiment(
     settings: RlSettings, run: RlRun, *, progress: bool = True
 ) -> dict[str, Any]:
@@ -457,7 +474,12 @@ def run_rl_experiment(
             progress="rl runs" if progress else False,
         )
     done = outcome.records
-    records = [done[(m, s)] for m in methods for s in seeds if (m, s) in done]
+    records = [
+        _with_return_auc(done[(m, s)], out / "runs" / f"{m}_s{s}")
+        for m in methods
+        for s in seeds
+        if (m, s) in done
+    ]
     per_method = summarize(records, methods)
     summary = {
         "task": settings.task,

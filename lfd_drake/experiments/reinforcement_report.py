@@ -52,6 +52,8 @@ def summarize(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict
             "greedy_monitoring_accuracy": mean_std(
                 [r.get("greedy_monitoring_accuracy") for r in rs]
             ),
+            # Does the return rank the run's executions by outcome (ROC AUC)?
+            "return_auc": mean_std([r.get("return_auc") for r in rs]),
             "seconds": mean_std([r["seconds"] for r in rs]),
         }
     return out
@@ -66,11 +68,12 @@ def format_table(summary: dict[str, Any]) -> str:
             "greedy success per episode (0 = before RL)",
             "mon. acc (all)",
             "mon. acc (greedy)",
+            "return AUC",
         ]
     ]
     for m, s in summary.items():
         if not s.get("n_runs"):
-            rows.append([m, "0", "-", "-", "-"])
+            rows.append([m, "0", "-", "-", "-", "-"])
             continue
         curve = " ".join(
             f"{a:.2f}±{b:.2f}"
@@ -81,6 +84,7 @@ def format_table(summary: dict[str, Any]) -> str:
         accs = [
             s["monitoring_accuracy_during_rl"],
             s.get("greedy_monitoring_accuracy") or {"n": 0},
+            s.get("return_auc") or {"n": 0},
         ]
         rows.append(
             [

@@ -374,14 +374,16 @@ class RlSettings:
     n_elites: int = 5
     n_greedy: int = _opt(1, "greedy executions per checkpoint", flag="--greedy")
     #: Multiplies the demos' weight covariances (the initial exploration); 2 (std
-    #: x 1.41) because a handful of demos of one teacher vary little. None: 2 for
-    #: continuous, 8 for keyframe demos (std x 2.8), whose keyframe variances are a
-    #: few mm while the lid-closing sweep end lies about 1.5 cm further: at 2 no
-    #: rollout of 30 closed box1's lid, at 8 three did and the greedy execution
-    #: after episode 5 succeeded (docs/experiments/rl.md).
+    #: x 1.41) because a handful of demos of one teacher vary little. None: 2, but
+    #: 8 for keyframe close (std x 2.8), whose keyframe variances are a few mm
+    #: while the lid-closing sweep end lies about 1.5 cm further: at 2 no rollout
+    #: of 30 closed box1's lid, at 8 three did. Keyframe open stays at 2: the hand
+    #: lifts the lid by its lip, and at 8 four of 12 initial box1 rollouts lost it
+    #: (lid below 1 rad) and none opened it, at 2 one lost it and one opened it
+    #: (docs/experiments/rl.md).
     exploration_scale: float | None = _opt(
         None,
-        "factor of the initial exploration (default 2 continuous, 8 keyframe)",
+        "factor of the initial exploration (default 8 keyframe close, else 2)",
         positive=True,
     )
     #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
@@ -413,7 +415,7 @@ class RlSettings:
             base = "quick" if self.mode == "continuous" else "careful"
             object.__setattr__(self, "imperfect_base", base)
         if self.exploration_scale is None:
-            scale = 2.0 if self.mode == "continuous" else 8.0
+            scale = 8.0 if (self.mode, self.skill) == ("keyframe", "close") else 2.0
             object.__setattr__(self, "exploration_scale", scale)
         if not self.scenario_file:
             object.__setattr__(
@@ -424,7 +426,12 @@ class RlSettings:
 
     @classmethod
     def quick(cls, **overrides: Any) -> RlSettings:
-        """A small version (``--quick``): 3 + 3 demos, 40 epochs, 3 episodes x 5."""
+        """A small version (``--quick``): 3 + 3 demos, 40 epochs, 3 episodes x 5.
+
+        Keyframe mode keeps the full goal model (8 positives, 400 epochs): its
+        positives cost about 3 s each and training about 10 s, and with 3
+        positives and 40 epochs box1 close's return ranked failures (1.00, the
+        maximum) above the one success (0.89)."""
         base: dict[str, Any] = {
             "positives": 3,
             "imperfect_demos": 3,
@@ -435,6 +442,9 @@ class RlSettings:
             "n_rollouts": 5,
             "n_elites": 3,
         }
+        if overrides.get("mode") == "keyframe":
+            for name in ("positives", "epochs", "eval_every", "hmm_restarts"):
+                del base[name]
         base.update(overrides)
         return cls(**base)
 

@@ -51,6 +51,7 @@ __all__ = [
     "total_jerk",
     "jerk_reward",
     "total_reward",
+    "ranking_auc",
 ]
 
 #: Discount of the MRP (the value in Eteke et al.'s research code, T-RO 2020).
@@ -436,3 +437,17 @@ def total_reward(
             raise ValueError("the jerk term needs trajectory, dt and reference_jerk")
         R += jerk_weight * jerk_reward(trajectory, dt, reference_jerk)
     return float(R)
+
+
+def ranking_auc(success: Sequence[bool], returns: Sequence[float]) -> float | None:
+    """How well returns rank outcomes: the ROC AUC of ``returns`` against
+    ``success`` (1: every success above every failure, 0.5: chance; ties count
+    one half). None without both a success and a failure."""
+    labels = np.asarray(success, dtype=bool)
+    scores = np.asarray(returns, dtype=np.float64)
+    pos, neg = scores[labels], scores[~labels]
+    if not len(pos) or not len(neg):
+        return None
+    greater = (pos[:, None] > neg[None, :]).sum()
+    ties = (pos[:, None] == neg[None, :]).sum()
+    return float((greater + 0.5 * ties) / (len(pos) * len(neg)))

@@ -42,6 +42,7 @@ from lfd_drake.learning.policy_search import (
     from_json,
     to_json,
 )
+from lfd_drake.learning.reward import ranking_auc
 from lfd_drake.rl.rollout import (
     RolloutDiagram,
     RolloutJob,
@@ -493,6 +494,7 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
         vals = [[r[key] for r in rs if r.get(key) is not None] for rs in groups]
         return [float(np.mean(v)) if v else None for v in vals]
 
+    ok = [r for r in every if not r.get("failed")]
     failed = [
         {k: r[k] for k in ("name", "seed", "error", "return")}
         for r in every
@@ -507,6 +509,10 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
         "rollout_success": means(episodes, "success"),
         "rollout_return": means(episodes, "return"),
         "monitoring_accuracy_during_rl": _accuracy(every),
+        # Does the learned return rank this run's executions by their outcome?
+        "return_auc": ranking_auc(
+            [bool(r["success"]) for r in ok], [float(r["return"]) for r in ok]
+        ),
         "greedy_monitoring_accuracy": _accuracy(greedy),
         "n_executions": len(every),
         "replays": [r["replay"] for r in files],
