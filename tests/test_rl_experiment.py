@@ -213,3 +213,67 @@ def test_rl_on_stored_data_needs_the_pcae_that_made_its_features(tmp_path, monke
     # ... and accepted when the rollouts perceive with the task weights too.
     monkeypatch.setenv(PCAE_ENV, "task")
     check_same_pcae(tmp_path, settings)
+
+
+def test_return_auc_is_the_runs_executions_ranking(rl_run):
+    from lfd_drake.learning.reward import ranking_auc
+
+    out, summary = rl_run
+    (rec,) = _records(out)
+    state = json.loads((out / "runs" / "pca_s0" / "rl_state.json").read_text())
+    every = [r for rs in state["checkpoints"] + state["episodes"] for r in rs]
+    want = ranking_auc([r["success"] for r in every], [r["return"] for r in every])
+    assert rec["return_auc"] == want
+    n = 0 if want is None else 1
+    assert summary["methods"]["pca"]["return_auc"]["n"] == n
+    # A record stored before the field gets it from its run's state.
+    old = {k: v for k, v in rec.items() if k != "return_auc"}
+    assert rx._with_return_auc(old, out / "runs" / "pca_s0")["return_auc"] == want
+
+
+def test_initial_policy_check_executes_the_imperfect_model(rl_run, tmp_path):
+    """The initial-policy check: the imperfect teacher's demos, the greedy
+    execution and the draws, their success by physics; --sweep moves the sweep."""
+    from lfd_drake.experiments.initial_policy import (
+        check_initial_policy,
+        format_initial_policy,
+    )
+
+    out, _ = rl_run
+    s = check_initial_policy(
+        TINY, out / "demos", tmp_path / "a", draws=1, progress=False
+    )
+    assert s["sweep_to"] == [1.42, 1.50] and s["exploration_scale"] == 2.0
+    assert len(s["demos"]) == 2 and len(s["draws"]) == 1
+    for r in [s["greedy"], *s["draws"]]:
+        assert r["success"] == (r["final_opening"] > OPEN_RAD)
+        assert r["max_opening"] >= r["final_opening"] >= r["min_opening"]
+    # The default sweep stops short of tipping the lid: every demo falls shut.
+    assert s["demo_success"] == 0
+    assert all(d["final_opening"] < 0.3 for d in s["demos"])
+    stored = json.loads((tmp_path / "a" / "initial_policy.json").read_text())
+    assert stored["draws"] == s["draws"]
+    assert "demos 0 / 2 succeed" in format_initial_policy(s)
+    with pytest.raises(FileExistsError, match="initial_policy.json"):
+        check_initial_policy(TINY, out / "demos", tmp_path / "a", draws=1)
+    # Past vertical the lid falls open: the demos succeed.
+    far = check_initial_policy(
+        TINY,
+        out / "demos",
+        tmp_path / "b",
+        draws=1,
+        sweep_to=(1.85, 1.9),
+        progress=False,
+    )
+    assert far["sweep_to"] == [1.85, 1.9] and far["demo_success"] == 2
+
+
+def test_initial_policy_sweep_option_is_checked():
+    from lfd_drake.experiments.settings import InitialPolicyRun
+
+    assert InitialPolicyRun(out="o", data="d", sweep="1.6,1.7").sweep_to() == (1.6, 1.7)
+    assert InitialPolicyRun(out="o", data="d").sweep_to() is None
+    with pytest.raises(ValueError, match="--sweep: not two"):
+        InitialPolicyRun(out="o", data="d", sweep="1.6").sweep_to()
+    with pytest.raises(ValueError, match="--sweep: LO 1.8 is above HI 1.7"):
+        InitialPolicyRun(out="o", data="d", sweep="1.8,1.7").sweep_to()

@@ -27,6 +27,7 @@ from lfd_drake.cli.options import (
 )
 from lfd_drake.experiments.settings import (
     Execution,
+    InitialPolicyRun,
     MonitoringRun,
     MonitoringSettings,
     ReturnStudyRun,
@@ -161,6 +162,20 @@ def _keyframe_returns(p: argparse.ArgumentParser) -> None:
     _add_output(p, "print returns.json")
 
 
+@command("initial-policy", f"{RL_HANDLERS}:initial_policy_main")
+def _initial_policy(p: argparse.ArgumentParser) -> None:
+    """how imperfect is the RL run's initial policy? (demos, greedy, draws)
+
+    Records the imperfect teacher's demonstrations, fits the action model and
+    executes its greedy execution and draws of its initial exploration; prints
+    which succeed (ground truth). The check behind the teacher's sweep ranges.
+    """
+    add_options(p, InitialPolicyRun, exclude=EXECUTION)
+    _add_rl_settings(p)
+    add_options(p, Execution, title=EXECUTION_TITLE)
+    _add_output(p, "print initial_policy.json")
+
+
 def add_experiment_commands(sub: Any) -> argparse.ArgumentParser:
     """``experiment monitoring | transfer | rl | fig6-3 | reward-ranking``."""
     p = sub.add_parser(
@@ -169,7 +184,15 @@ def add_experiment_commands(sub: Any) -> argparse.ArgumentParser:
     esub = p.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     add_commands(
         esub,
-        (_monitoring, _transfer, _rl, _fig6_3, _reward_ranking, _keyframe_returns),
+        (
+            _monitoring,
+            _transfer,
+            _rl,
+            _fig6_3,
+            _reward_ranking,
+            _keyframe_returns,
+            _initial_policy,
+        ),
     )
     return p
 

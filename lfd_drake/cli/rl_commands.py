@@ -18,6 +18,7 @@ from lfd_drake.experiments.reinforcement_report import format_table
 from lfd_drake.experiments.reward_ranking import format_ranking, reward_ranking
 from lfd_drake.experiments.scenario import run_scripted_reference, run_skill_scenario
 from lfd_drake.experiments.settings import (
+    InitialPolicyRun,
     ReturnStudyRun,
     RlRun,
     RlSettings,
@@ -27,6 +28,7 @@ from lfd_drake.resources import scenario_file
 
 __all__ = [
     "close_box_main",
+    "initial_policy_main",
     "keyframe_returns_main",
     "open_box_main",
     "reward_ranking_main",
@@ -89,6 +91,31 @@ def keyframe_returns_main(args: argparse.Namespace) -> int:
     print(
         json.dumps(summary, indent=2) if args.json else format_returns(summary), end=""
     )
+    return 0
+
+
+def initial_policy_main(args: argparse.Namespace) -> int:
+    """``lfd-drake experiment initial-policy ...``: one printed row."""
+    from lfd_drake.experiments.initial_policy import (
+        check_initial_policy,
+        format_initial_policy,
+    )
+
+    run = from_args(InitialPolicyRun, args)
+    summary = check_initial_policy(
+        rl_settings(args),
+        run.data,
+        run.out,
+        draws=run.draws,
+        sweep_to=run.sweep_to(),
+        seed=run.seed,
+        execution=run.execution(),
+        progress=not (args.quiet or args.json),
+    )
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_initial_policy(summary), end="")
     return 0
 
 

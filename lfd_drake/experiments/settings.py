@@ -604,6 +604,36 @@ class RlRun(Execution):
 
 
 @dc.dataclass(frozen=True, kw_only=True)
+class InitialPolicyRun(Execution):
+    """What the initial-policy check executes and where
+    (:mod:`lfd_drake.experiments.initial_policy`)."""
+
+    out: str = _opt(dc.MISSING, "output directory", metavar="OUT")
+    data: str = _opt(dc.MISSING, "dataset with the task's positives", metavar="DIR")
+    draws: int = _opt(20, "draws of the initial exploration", min=1)
+    sweep: str = _opt(
+        "",
+        "where the imperfect teacher's sweep ends [rad] (default: RL's)",
+        metavar="LO,HI",
+    )
+    seed: int = _opt(0, "seed of the exploration and the poses")
+
+    def sweep_to(self) -> tuple[float, float] | None:
+        """``--sweep`` as ``(lo, hi)``; None when not given."""
+        if not self.sweep:
+            return None
+        try:
+            lo, hi = (float(v) for v in self.sweep.split(","))
+        except ValueError:
+            raise ValueError(
+                f"--sweep: not two comma-separated angles LO,HI: {self.sweep!r}"
+            ) from None
+        if not lo <= hi:
+            raise ValueError(f"--sweep: LO {lo} is above HI {hi}")
+        return lo, hi
+
+
+@dc.dataclass(frozen=True, kw_only=True)
 class ReturnStudyRun(Execution):
     """What the keyframe-return study records and where
     (:mod:`lfd_drake.experiments.keyframe_returns`)."""

@@ -129,14 +129,20 @@ def ActionDemosFromDataset(demos: list[Demonstration]) -> list[ActionDemo]:
 
 
 def ImperfectTeacherStyle(
-    skill: str, base: str = "quick", mode: str = "continuous"
+    skill: str,
+    base: str = "quick",
+    mode: str = "continuous",
+    sweep_to: tuple[float, float] | None = None,
 ) -> TeacherStyle:
     """A teacher style whose sweep ends just short of success (see
     :data:`IMPERFECT_SWEEP_TO`, :data:`IMPERFECT_SWEEP_TO_KEYFRAME` for ``mode``
-    ``"keyframe"``): ``base``'s habits otherwise."""
+    ``"keyframe"``; ``sweep_to`` another range [rad]): ``base``'s habits
+    otherwise."""
     s = TEACHER_STYLES[base]
     table = IMPERFECT_SWEEP_TO_KEYFRAME if mode == "keyframe" else IMPERFECT_SWEEP_TO
-    lo_hi = table[skill]
+    lo_hi = (
+        table[skill] if sweep_to is None else (float(sweep_to[0]), float(sweep_to[1]))
+    )
     field = "sweep_to_open" if skill == "open" else "sweep_to_close"
     return dc.replace(
         s,
