@@ -377,6 +377,12 @@ def test_rl_panels_settings_and_figures(tmp_path):
         "seconds": 1.0,
     }
     panels = {t: summarize([rec], ["ours", "pca"]) for t in ("box1", "box2")}
+    from lfd_drake.cli.rl_commands import format_rl_summary
+
+    one = format_rl_summary({"task": "box1", "methods": panels["box1"]})
+    both = format_rl_summary({"panels": {t: {"methods": m} for t, m in panels.items()}})
+    assert one.startswith("box1\nmethod") and "0.00±0.00 1.00±0.00" in one
+    assert both.count("\nmethod") == 2 and "\nbox2\n" in both
     plot_success_panels(panels, tmp_path / "s.png")
     plot_monitoring_panels(panels, tmp_path / "m.png")
     import matplotlib.image as mpimg

@@ -28,6 +28,7 @@ from lfd_drake.resources import scenario_file
 
 __all__ = [
     "close_box_main",
+    "format_rl_summary",
     "initial_policy_main",
     "keyframe_returns_main",
     "open_box_main",
@@ -48,6 +49,15 @@ def rl_settings(args: argparse.Namespace, **overrides: Any) -> RlSettings:
     return from_args(RlSettings.quick if args.quick else RlSettings, args, **overrides)
 
 
+def format_rl_summary(summary: dict[str, Any]) -> str:
+    """The printed tables of an RL experiment's summary: one per task (one, or
+    one per panel of ``--objects`` / ``--skills``)."""
+    panels = summary["panels"] if "panels" in summary else {summary["task"]: summary}
+    return "".join(
+        f"{task}\n{format_table(panel['methods'])}" for task, panel in panels.items()
+    )
+
+
 def rl_main(args: argparse.Namespace) -> int:
     """``lfd-drake experiment rl ...``; 1 if a run failed."""
     run = from_args(RlRun, args)
@@ -57,9 +67,7 @@ def rl_main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        for task, panel in summary.get("panels", {summary["task"]: summary}).items():
-            print(task)
-            print(format_table(panel["methods"]), end="")
+        print(format_rl_summary(summary), end="")
         print(f"results in {run.out}")
     for e in summary["errors"]:
         print(f"error: {e['method']} / seed {e['seed']}: {e['error']}", file=sys.stderr)
