@@ -248,6 +248,7 @@ def test_a_signal_stops_record_keeps_the_demos_and_a_rerun_resumes(
     err_file = tmp_path / "stderr"
     extra = ["--backend", backend, "--workers", "2" if backend == "local" else "1"]
     with open(err_file, "wb") as err:
+        started = time.monotonic()
         proc = _record(out, *extra, stdout=subprocess.DEVNULL, stderr=err)
         try:
             deadline = time.monotonic() + 300
@@ -258,8 +259,12 @@ def test_a_signal_stops_record_keeps_the_demos_and_a_rerun_resumes(
                 time.sleep(0.1)
             proc.send_signal(sig)
             t0 = time.monotonic()
+            first_demo = t0 - started
             rc = proc.wait(timeout=60)
-            assert time.monotonic() - t0 < 5
+            # Prompt: it does not finish the demos in flight. The bound scales
+            # with the machine's load as the first demo's time does (5 s idle;
+            # 14 s was measured with four other processes on 2 cores).
+            assert time.monotonic() - t0 < max(5.0, 0.5 * first_demo)
         finally:
             proc.kill()
             proc.wait()
