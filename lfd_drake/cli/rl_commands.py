@@ -14,7 +14,7 @@ from pydrake.geometry import StartMeshcat
 
 from lfd_drake.cli.options import from_args
 from lfd_drake.experiments.reinforcement import run_rl_panels
-from lfd_drake.experiments.reinforcement_report import format_table
+from lfd_drake.experiments.reinforcement_report import format_panel_tables
 from lfd_drake.experiments.reward_ranking import format_ranking, reward_ranking
 from lfd_drake.experiments.scenario import run_scripted_reference, run_skill_scenario
 from lfd_drake.experiments.settings import (
@@ -53,9 +53,8 @@ def format_rl_summary(summary: dict[str, Any]) -> str:
     """The printed tables of an RL experiment's summary: one per task (one, or
     one per panel of ``--objects`` / ``--skills``)."""
     panels = summary["panels"] if "panels" in summary else {summary["task"]: summary}
-    return "".join(
-        f"{task}\n{format_table(panel['methods'])}" for task, panel in panels.items()
-    )
+    tables = format_panel_tables({t: p["methods"] for t, p in panels.items()})
+    return tables.rstrip("\n") + "\n"
 
 
 def rl_main(args: argparse.Namespace) -> int:

@@ -31,16 +31,15 @@ from typing import Any
 import numpy as np
 
 from lfd_drake.execution import Job, run_jobs
-from lfd_drake.experiments.reinforcement import rollout_scenario, train_goal_model
+from lfd_drake.experiments.reinforcement import (
+    record_imperfect_demos,
+    rollout_scenario,
+    train_goal_model,
+)
 from lfd_drake.experiments.settings import RlSettings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
-from lfd_drake.rl import (
-    FitActionModel,
-    ImperfectTeacherStyle,
-    RecordActionDemos,
-    RolloutDiagram,
-)
+from lfd_drake.rl import FitActionModel, ImperfectTeacherStyle, RolloutDiagram
 
 __all__ = ["check_initial_policy", "format_initial_policy"]
 
@@ -85,15 +84,8 @@ def check_initial_policy(
         settings.skill, settings.imperfect_base, settings.mode, sweep_to
     )
     scenario = rollout_scenario(settings)
-    demos = RecordActionDemos(
-        scenario,
-        settings.object,
-        settings.skill,
-        settings.mode,
-        settings.imperfect_demos,
-        settings.record_seed,
-        style=style,
-        progress=progress,
+    demos = record_imperfect_demos(
+        settings, style=style, scenario=scenario, progress=progress
     )
     model = FitActionModel(
         demos, settings.mode, settings.skill, n_bases=settings.n_bases

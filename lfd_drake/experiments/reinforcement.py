@@ -53,9 +53,11 @@ import numpy as np
 from lfd_drake.data.features import stored_pcae_variant
 from lfd_drake.data.load import load_dataset
 from lfd_drake.demos.recorder import MakeJobs, RecordSet
+from lfd_drake.demos.styles import TeacherStyle
 from lfd_drake.execution import Job, JobResult
 from lfd_drake.experiments.common import out_lock
 from lfd_drake.experiments.reinforcement_report import (
+    format_panel_tables,
     format_table,
     plot_monitoring,
     plot_monitoring_panels,
@@ -69,9 +71,9 @@ from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
-from lfd_drake.learning.reward import ranking_auc
 from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity, PcaeMismatch
 from lfd_drake.rl import (
+    ActionDemo,
     FitActionModel,
     ImperfectTeacherStyle,
     LoadActionDemos,
@@ -81,11 +83,13 @@ from lfd_drake.rl import (
     RunPolicySearch,
     SaveActionDemos,
     TrainGoalModel,
+    return_auc,
 )
 from lfd_drake.sim.scenario import LoadScenario, Scenario
 
 __all__ = [
     "prepare_demos",
+    "record_imperfect_demos",
     "rl_config",
     "rollout_scenario",
     "run_one",
@@ -147,6 +151,32 @@ def check_same_pcae(data: str | Path, settings: RlSettings) -> None:
             )
 
 
+def record_imperfect_demos(
+    settings: RlSettings,
+    *,
+    style: TeacherStyle | None = None,
+    scenario: Scenario | None = None,
+    progress: bool = True,
+) -> list[ActionDemo]:
+    """The run's demonstrations of the imperfect teacher (``style``, default
+    :func:`~lfd_drake.rl.ImperfectTeacherStyle` of the settings), recorded in
+    ``scenario`` (default :func:`rollout_scenario`)."""
+    if style is None:
+        style = ImperfectTeacherStyle(
+            settings.skill, settings.imperfect_base, settings.mode
+        )
+    return RecordActionDemos(
+        rollout_scenario(settings) if scenario is None else scenario,
+        settings.object,
+        settings.skill,
+        settings.mode,
+        settings.imperfect_demos,
+        settings.record_seed,
+        style=style,
+        progress=progress,
+    )
+
+
 def prepare_demos(
     out: str | Path,
     settings: RlSettings,
@@ -202,18 +232,7 @@ def prepare_demos(
     if path.exists():
         imperfect = LoadActionDemos(path)
     else:
-        imperfect = RecordActionDemos(
-            rollout_scenario(settings),
-            settings.object,
-            settings.skill,
-            settings.mode,
-            settings.imperfect_demos,
-            settings.record_seed,
-            style=ImperfectTeacherStyle(
-                settings.skill, settings.imperfect_base, settings.mode
-            ),
-            progress=progress,
-        )
+        imperfect = record_imperfect_demos(settings, progress=progress)
         SaveActionDemos(path, imperfect)
     info["imperfect_seconds"] = time.perf_counter() - t0
     info["imperfect_success"] = [bool(d.success) for d in imperfect]
@@ -436,9 +455,7 @@ def _with_return_auc(record: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     if not path.exists():
         return {**record, "return_auc": None}
     state = json.loads(path.read_text())
-    every = [r for rs in state["checkpoints"] + state["episodes"] for r in rs]
-    ok = [r for r in every if not r.get("failed")]
-    auc = ranking_auc([bool(r["success"]) for r in ok], [r["return"] for r in ok])
+    auc = return_auc(state["checkpoints"], state["episodes"])
     return {**record, "return_auc": auc}
 
 
@@ -529,13 +546,10 @@ def run_rl_panels(
         "errors": [e for p in panels.values() for e in p["errors"]],
         "seconds": sum(p["seconds"] for p in panels.values()),
     }
-    table = "".join(
-        f"{task}\n{format_table(p['methods'])}\n" for task, p in panels.items()
-    )
+    by_title = {task: p["methods"] for task, p in panels.items()}
     atomic_write_text(out / SUMMARY_FILE, json.dumps(summary, indent=2))
-    atomic_write_text(out / TABLE_FILE, table)
+    atomic_write_text(out / TABLE_FILE, format_panel_tables(by_title))
     if run.plots:
-        by_title = {task: p["methods"] for task, p in panels.items()}
         plot_success_panels(by_title, out / FIG_SUCCESS)
         plot_monitoring_panels(by_title, out / FIG_MONITORING)
         summary["figures"] = [str(out / FIG_SUCCESS), str(out / FIG_MONITORING)]

@@ -15,6 +15,7 @@ import numpy as np
 from lfd_drake.experiments.common import mean_std, save_figure
 
 __all__ = [
+    "format_panel_tables",
     "format_table",
     "plot_lid_angles",
     "plot_monitoring",
@@ -100,6 +101,12 @@ def format_table(summary: dict[str, Any]) -> str:
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines) + "\n"
+
+
+def format_panel_tables(panels: dict[str, dict[str, Any]]) -> str:
+    """:func:`format_table` of each ``{task: per-method summary}``, each under its
+    task's name and followed by a blank line."""
+    return "".join(f"{task}\n{format_table(m)}\n" for task, m in panels.items())
 
 
 def _success_axes(ax: Any, summary: dict[str, Any], title: str) -> None:

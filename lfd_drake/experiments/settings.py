@@ -333,6 +333,11 @@ class TransferSettings(MonitoringSettings):
         }
 
 
+def _object_scenario(object_name: str) -> str:
+    """The object's packaged scenario file, an RL run's default."""
+    return str(diagrams_dir() / f"{object_name}.scenario.yaml")
+
+
 @dc.dataclass(frozen=True)
 class RlSettings:
     """Everything an RL run depends on (stored with each result)."""
@@ -418,11 +423,7 @@ class RlSettings:
             scale = 8.0 if (self.mode, self.skill) == ("keyframe", "close") else 2.0
             object.__setattr__(self, "exploration_scale", scale)
         if not self.scenario_file:
-            object.__setattr__(
-                self,
-                "scenario_file",
-                str(diagrams_dir() / f"{self.object}.scenario.yaml"),
-            )
+            object.__setattr__(self, "scenario_file", _object_scenario(self.object))
 
     @classmethod
     def quick(cls, **overrides: Any) -> RlSettings:
@@ -455,7 +456,7 @@ class RlSettings:
     def with_task(self, object: str, skill: str) -> RlSettings:
         """These settings for another object and skill; a scenario file that was
         the object's own becomes the new object's."""
-        own = self.scenario_file == str(diagrams_dir() / f"{self.object}.scenario.yaml")
+        own = self.scenario_file == _object_scenario(self.object)
         return dc.replace(
             self,
             object=object,

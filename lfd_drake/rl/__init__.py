@@ -46,6 +46,7 @@ from lfd_drake.rl.search import (
     STATE_VERSION,
     RlConfig,
     RunPolicySearch,
+    return_auc,
 )
 from lfd_drake.rl.systems import (
     DEFAULT_PERIOD,
@@ -93,6 +94,7 @@ __all__ = [
     "RolloutResult",
     "RolloutSpec",
     "RunPolicySearch",
+    "return_auc",
     "SaveActionDemos",
     "TrainGoalModel",
     "start_opening",

@@ -57,6 +57,7 @@ __all__ = [
     "STATE_VERSION",
     "RlConfig",
     "RunPolicySearch",
+    "return_auc",
 ]
 
 #: Version of ``rl_state.json``.
@@ -484,6 +485,17 @@ def RunPolicySearch(
     return run.run(progress)
 
 
+def return_auc(checkpoints: list, episodes: list) -> float | None:
+    """Does the learned return rank a run's executions by their outcome? The ROC
+    AUC (:func:`~lfd_drake.learning.reward.ranking_auc`) of the returns of every
+    execution that did not fail (``rl_state.json``'s ``checkpoints`` and
+    ``episodes``) against their success."""
+    ok = [r for rs in checkpoints + episodes for r in rs if not r.get("failed")]
+    return ranking_auc(
+        [bool(r["success"]) for r in ok], [float(r["return"]) for r in ok]
+    )
+
+
 def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) -> dict:
     every = [r for rs in checkpoints + episodes for r in rs]
     greedy = [r for rs in checkpoints for r in rs]
@@ -494,7 +506,6 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
         vals = [[r[key] for r in rs if r.get(key) is not None] for rs in groups]
         return [float(np.mean(v)) if v else None for v in vals]
 
-    ok = [r for r in every if not r.get("failed")]
     failed = [
         {k: r[k] for k in ("name", "seed", "error", "return")}
         for r in every
@@ -509,10 +520,7 @@ def _report(cfg: RlConfig, search: PI2ESCov, checkpoints: list, episodes: list) 
         "rollout_success": means(episodes, "success"),
         "rollout_return": means(episodes, "return"),
         "monitoring_accuracy_during_rl": _accuracy(every),
-        # Does the learned return rank this run's executions by their outcome?
-        "return_auc": ranking_auc(
-            [bool(r["success"]) for r in ok], [float(r["return"]) for r in ok]
-        ),
+        "return_auc": return_auc(checkpoints, episodes),
         "greedy_monitoring_accuracy": _accuracy(greedy),
         "n_executions": len(every),
         "replays": [r["replay"] for r in files],
