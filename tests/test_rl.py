@@ -281,9 +281,33 @@ def test_experiment_rl_is_registered_and_parses():
     s = rl_settings(args)
     assert (s.skill, s.mode, s.n_episodes, s.n_rollouts) == ("close", "keyframe", 3, 5)
     assert s == RlSettings.quick(skill="close", mode="keyframe", n_episodes=3)
-    # Keyframe --quick keeps the full goal model; continuous --quick does not.
-    assert (s.positives, s.epochs) == (8, 400)
-    assert (RlSettings.quick().positives, RlSettings.quick().epochs) == (3, 40)
+    # Keyframe --quick keeps the full goal model and the 5 imperfect demos;
+    # continuous --quick does not.
+    assert (s.positives, s.epochs, s.imperfect_demos) == (8, 400, 5)
+    q = RlSettings.quick()
+    assert (q.positives, q.epochs, q.imperfect_demos) == (3, 40, 3)
+    # Keyframe returns: the last reward, with a frame after the settle period.
+    assert (s.keyframe_return, s.keyframe_settled_frame) == ("last", True)
+    assert (
+        rl_settings(
+            build_parser().parse_args(
+                [
+                    "experiment",
+                    "rl",
+                    "--mode",
+                    "keyframe",
+                    "--methods",
+                    "ours",
+                    "--out",
+                    "/tmp/x",
+                    "--no-settled-frame",
+                    "--keyframe-return",
+                    "mean",
+                ]
+            )  # fmt: skip
+        ).keyframe_settled_frame
+        is False
+    )
     assert RlSettings().n_episodes == 5 and RlSettings().n_rollouts == 6
     scales = {
         (m, k): RlSettings(mode=m, skill=k).exploration_scale

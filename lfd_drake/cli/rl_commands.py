@@ -92,6 +92,7 @@ def keyframe_returns_main(args: argparse.Namespace) -> int:
         seed=run.seed,
         per_source=run.per_source,
         dwells=dwells,
+        goal_model=run.goal_model or None,
         execution=run.execution(),
         progress=not (args.quiet or args.json),
     )

@@ -33,13 +33,14 @@ import numpy as np
 from lfd_drake.execution import Job, run_jobs
 from lfd_drake.experiments.reinforcement import (
     record_imperfect_demos,
+    rollout_diagram,
     rollout_scenario,
     train_goal_model,
 )
 from lfd_drake.experiments.settings import RlSettings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
-from lfd_drake.rl import FitActionModel, ImperfectTeacherStyle, RolloutDiagram
+from lfd_drake.rl import FitActionModel, ImperfectTeacherStyle
 
 __all__ = ["check_initial_policy", "format_initial_policy"]
 
@@ -90,17 +91,14 @@ def check_initial_policy(
     model = FitActionModel(
         demos, settings.mode, settings.skill, n_bases=settings.n_bases
     )
-    spec = RolloutDiagram(
-        scenario,
-        settings.object,
-        settings.skill,
+    spec = rollout_diagram(
+        settings,
         model,
         rep,
         hmm,
         np.asarray(mrp.values_, float),
+        scenario=scenario,
         record_period=None,
-        keyframe_return=settings.keyframe_return,
-        keyframe_dwell=settings.keyframe_dwell,
     ).spec
     search = model.MakeSearch(seed=seed, scale=float(settings.exploration_scale))
     thetas = [model.initial_params(), *search.ask(int(draws))]

@@ -36,6 +36,7 @@ from __future__ import annotations
 import copy
 import dataclasses as dc
 import json
+import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from lfd_drake.execution import Job, run_jobs
 from lfd_drake.experiments.common import out_lock, save_figure
 from lfd_drake.experiments.reinforcement import (
     prepare_demos,
-    rollout_scenario,
+    rollout_diagram,
     train_goal_model,
 )
 from lfd_drake.experiments.settings import RlSettings
@@ -61,7 +62,6 @@ from lfd_drake.learning.reward import (
     step_rewards,
 )
 from lfd_drake.rl import ActionDemosFromDataset, FitActionModel
-from lfd_drake.rl.rollout import RolloutDiagram
 
 __all__ = [
     "GoalParts",
@@ -186,6 +186,49 @@ def _rollout_job(
     }
 
 
+def _index_task(index: dict[str, Any], where: Path) -> str:
+    """The task of a saved goal model's index (``task``, else its object, skill
+    and mode); a one-line error naming ``where`` if it lacks the MRP values."""
+    if "values" not in index:
+        raise ValueError(
+            f"{where}: no MRP 'values' (saved by an older version); re-run the "
+            "scenario to save them"
+        )
+    return index.get("task") or "_".join(
+        str(index.get(k)) for k in ("object", "skill", "mode")
+    )
+
+
+def _adopt_goal_model(src: Path, dst: Path, settings: RlSettings) -> None:
+    """Copies the saved goal model ``src`` to ``dst`` (the study's own), checking
+    it is of the task; an existing ``dst`` must hold the same files."""
+    index_file = src / "goal_model.json"
+    if not index_file.is_file():
+        raise ValueError(f"--goal-model {src}: no goal_model.json there")
+    index = json.loads(index_file.read_text())
+    task = _index_task(index, index_file)
+    if task != settings.task:
+        raise ValueError(
+            f"--goal-model {src}: a goal model of {task}, not {settings.task}"
+        )
+    if dst.exists():
+        same = all(
+            (dst / f.name).is_file() and (dst / f.name).read_bytes() == f.read_bytes()
+            for f in src.iterdir()
+            if f.is_file()
+        )
+        if not same:
+            raise ValueError(
+                f"--goal-model {src}: {dst} holds another goal model, whose "
+                "latents are stored; use another --out"
+            )
+        return
+    tmp = dst.with_name(dst.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)
+    tmp.replace(dst)
+
+
 def record_rollouts(
     settings: RlSettings,
     data: str | Path,
@@ -195,21 +238,33 @@ def record_rollouts(
     seed: int = 0,
     per_source: int = 12,
     dwells: Sequence[float] = (0.0, 0.5),
+    goal_model: str | Path | None = None,
     execution: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> tuple[dict[str, list[dict]], dict[str, GoalParts]]:
     """Records (or resumes) the rollout sets of the module docstring. Returns
-    ``({set name: rollout records}, {"base" / "floored" / "fewer": goal})``."""
+    ``({set name: rollout records}, {"base" / "floored" / "fewer": goal})``.
+
+    ``goal_model``: a saved goal model of the task (with its MRP ``values``, as
+    the RL runs save it) scores the rollouts instead of one trained on the
+    dataset's positives; copied to ``out/goal_model`` (a re-run with another one
+    is refused, the stored latents are of the first)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     positives, imperfect, _ = prepare_demos(out, settings, data, progress=progress)
+    if goal_model is not None:
+        _adopt_goal_model(Path(goal_model), out / "goal_model", settings)
     if (out / "goal_model" / "goal_model.json").exists():
         rep, hmm, index = LoadGoalModel(out / "goal_model")
-        stored = (index.get("method"), index.get("seed"), index.get("task"))
-        if stored != (method, seed, settings.task):
+        task = _index_task(index, out / "goal_model" / "goal_model.json")
+        stored = (index.get("method"), index.get("seed"), task)
+        wanted = (method, seed, settings.task)
+        if goal_model is not None:  # its own method and seed
+            wanted = (index.get("method"), index.get("seed"), settings.task)
+        if stored != wanted:
             raise ValueError(
                 f"{out / 'goal_model'}: holds the goal model of method, seed, task "
-                f"{stored}, not {(method, seed, settings.task)}; use another --out"
+                f"{stored}, not {wanted}; use another --out"
             )
         values = np.asarray(index["values"], float)
     else:
@@ -237,10 +292,8 @@ def record_rollouts(
         name = f"dwell_{dwell:g}"
         jobs = []
         for k, (source, model) in enumerate(models.items()):
-            spec = RolloutDiagram(
-                rollout_scenario(settings),
-                settings.object,
-                settings.skill,
+            spec = rollout_diagram(
+                settings,
                 model,
                 rep,
                 hmm,

@@ -69,11 +69,14 @@ from lfd_drake.experiments.runner import Resumable, run_resumable
 from lfd_drake.experiments.settings import RlRun, RlSettings, upgrade_rl_settings
 from lfd_drake.experiments.tasks import load_tasks
 from lfd_drake.fileio import atomic_write_text
+from lfd_drake.learning.goal_model import GoalHMM
 from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
+from lfd_drake.learning.protocols import Representation
 from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity, PcaeMismatch
 from lfd_drake.rl import (
     ActionDemo,
+    ActionModel,
     FitActionModel,
     ImperfectTeacherStyle,
     LoadActionDemos,
@@ -91,6 +94,7 @@ __all__ = [
     "prepare_demos",
     "record_imperfect_demos",
     "rl_config",
+    "rollout_diagram",
     "rollout_scenario",
     "run_one",
     "run_rl_experiment",
@@ -124,6 +128,37 @@ def rollout_scenario(settings: RlSettings) -> Scenario:
     # No colour images: perception uses depth and labels only.
     return LoadScenario(
         filename=settings.scenario_file, data="cameras: {camera: {rgb: false}}"
+    )
+
+
+def rollout_diagram(
+    settings: RlSettings,
+    action_model: ActionModel,
+    representation: Representation,
+    goal_hmm: GoalHMM,
+    values: np.ndarray,
+    *,
+    scenario: Scenario | None = None,
+    **options: Any,
+) -> RolloutDiagram:
+    """The rollout diagram of a run with these settings (its scenario, default
+    :func:`rollout_scenario`; the keyframe return, rest and settled frame);
+    ``options`` go to :class:`~lfd_drake.rl.RolloutDiagram` and override them."""
+    kwargs: dict[str, Any] = {
+        "keyframe_return": settings.keyframe_return,
+        "keyframe_dwell": settings.keyframe_dwell,
+        "keyframe_final_frame": settings.keyframe_settled_frame,
+        **options,
+    }
+    return RolloutDiagram(
+        rollout_scenario(settings) if scenario is None else scenario,
+        settings.object,
+        settings.skill,
+        action_model,
+        representation,
+        goal_hmm,
+        values,
+        **kwargs,
     )
 
 
@@ -298,22 +333,15 @@ def run_one(
         method=method,
         seed=int(seed),
         pcae=PcaeIdentity(),
+        task=settings.task,
+        values=np.asarray(values.values_, float).tolist(),
     )
     action_model = FitActionModel(
         list(imperfect), settings.mode, settings.skill, n_bases=settings.n_bases
     )
     t1 = time.perf_counter()
-    rollouts = RolloutDiagram(
-        rollout_scenario(settings),
-        settings.object,
-        settings.skill,
-        action_model,
-        rep,
-        hmm,
-        values,
-        meshcat=meshcat,
-        keyframe_return=settings.keyframe_return,
-        keyframe_dwell=settings.keyframe_dwell,
+    rollouts = rollout_diagram(
+        settings, action_model, rep, hmm, values, meshcat=meshcat
     )
     build_seconds = time.perf_counter() - t1
     report = RunPolicySearch(

@@ -81,8 +81,11 @@ LEGACY_SETTINGS: dict[str, Any] = {"contrastive_margin": "literal"}
 #: stored before it existed evaluated every near-miss kind in the standard mix).
 MONITORING_LEGACY_SETTINGS: dict[str, Any] = {"apart_kinds": []}
 #: The RL records' own: ``keyframe_dwell`` (before it existed keyframes were read
-#: mid-motion).
-RL_LEGACY_SETTINGS: dict[str, Any] = {"keyframe_dwell": 0.0}
+#: mid-motion) and ``keyframe_settled_frame`` (no settled frame then).
+RL_LEGACY_SETTINGS: dict[str, Any] = {
+    "keyframe_dwell": 0.0,
+    "keyframe_settled_frame": False,
+}
 #: Near-miss kinds whose failure the object-centric inputs cannot show (the
 #: monitoring experiment's default ``apart_kinds``; ``skill/kind`` or ``kind``):
 #: each ends with the articulated part where a success leaves it and fails only
@@ -393,12 +396,16 @@ class RlSettings:
     )
     #: Keyframe mode's return (``lfd_drake.rl.rollout.KEYFRAME_RETURNS``): the sum
     #: of the keyframes' POMRP rewards (the thesis), their mean, or the last one.
-    #: The mean: over a stored set of box1 open keyframe rollouts the sum ranked
-    #: successes below failures (ROC AUC 0.37-0.39: it grows with the number of
-    #: generated keyframes), the mean at 0.92 / 1.00 (mid-motion / resting
-    #: keyframes), box1 close 0.98 / 0.99 (docs/experiments/rl.md, keyframe returns).
+    #: Chosen by the keyframe-return study's ROC AUC of return against success on
+    #: stored rollouts (docs/experiments/rl.md, keyframe returns), before any RL
+    #: run with it. The sum ranks box1 open backwards (0.37-0.43: it grows with
+    #: the number of generated keyframes). With the goal model of all 40 standard
+    #: positives the mean and the last both reach 1.00 at rest; with the 8
+    #: positives a scenario records the mean falls to 0.62 (0.80 with the settled
+    #: frame) while the last reward of the settled frame stays at 1.00 on open
+    #: and close, the one return that ranked every set perfectly.
     keyframe_return: str = _opt(
-        "mean",
+        "last",
         "keyframe mode's return from the keyframes' rewards",
         choices=("sum", "mean", "last"),
     )
@@ -407,6 +414,15 @@ class RlSettings:
     #: after a pause (0: mid-motion, as runs stored before the option were).
     keyframe_dwell: float = _opt(
         0.5, "keyframe mode: rest at each generated keyframe [s]", min=0.0
+    )
+    #: Keyframe mode: one more frame read at the end of the settle period, after
+    #: the hand has let go (the lid has fallen back or stayed): where the lid ends
+    #: up, which the frames at the keyframes, taken while the hand holds it, do
+    #: not show. Runs stored before the option lacked it.
+    keyframe_settled_frame: bool = _opt(
+        True,
+        "keyframe mode: no frame at the end of the settle period",
+        flag="--no-settled-frame",
     )
     save_rollouts: bool = _opt(False, "replay every rollout")
     html: bool = _opt(True, "no HTML replays", flag="--no-html")
@@ -432,7 +448,10 @@ class RlSettings:
         Keyframe mode keeps the full goal model (8 positives, 400 epochs): its
         positives cost about 3 s each and training about 10 s, and with 3
         positives and 40 epochs box1 close's return ranked failures (1.00, the
-        maximum) above the one success (0.89)."""
+        maximum) above the one success (0.89). It also keeps the 5 imperfect
+        demos: the initial policy is the one the initial-policy criterion was
+        checked on, and 3 demos of one teacher vary less (no quick rollout of 15
+        closed box1's lid)."""
         base: dict[str, Any] = {
             "positives": 3,
             "imperfect_demos": 3,
@@ -444,7 +463,13 @@ class RlSettings:
             "n_elites": 3,
         }
         if overrides.get("mode") == "keyframe":
-            for name in ("positives", "epochs", "eval_every", "hmm_restarts"):
+            for name in (
+                "positives",
+                "imperfect_demos",
+                "epochs",
+                "eval_every",
+                "hmm_restarts",
+            ):
                 del base[name]
         base.update(overrides)
         return cls(**base)
@@ -648,6 +673,12 @@ class ReturnStudyRun(Execution):
     )
     dwells: str = _opt(
         "0,0.5", "rest at each keyframe [s], one rollout set each", metavar="D,D"
+    )
+    goal_model: str = _opt(
+        "",
+        "score with this saved goal model (e.g. a scenario's OUT/rl/goal_model) "
+        "instead of one trained on the dataset's positives",
+        metavar="DIR",
     )
 
 
