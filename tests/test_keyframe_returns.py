@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 
 from lfd_drake.experiments.keyframe_returns import (
     RETURN_VARIANTS,
     GoalParts,
+    adopt_goal_model,
     floored_goal,
     score_returns,
 )
+from lfd_drake.experiments.settings import RlSettings
 from lfd_drake.learning.goal_model import GoalHMM
 from lfd_drake.learning.reward import MrpValues
 
@@ -55,3 +60,38 @@ def test_returns_rank_successes_and_floor_keeps_rows_stochastic() -> None:
         assert auc["keyframes"][name] == 1.0, name
     # Only one class: no AUC.
     assert score_returns(rollouts[:6], goals)["keyframes"]["filtered_sum"] is None
+
+
+def test_a_saved_goal_model_is_adopted_once_and_checked(tmp_path) -> None:
+    """``--goal-model``: a scenario's saved goal model (index without ``task``,
+    with its object / skill / mode and MRP values) is copied into the study's
+    ``goal_model``; another task's, one without values or a missing one are
+    refused in one line naming the flag, and so is a different model on a re-run
+    (the stored latents are of the first)."""
+    settings = RlSettings(object="box1", skill="open", mode="keyframe")
+    src = tmp_path / "rl" / "goal_model"
+    src.mkdir(parents=True)
+    index = {"object": "box1", "skill": "open", "mode": "keyframe", "values": [0, 1]}
+    (src / "goal_model.json").write_text(json.dumps(index))
+    (src / "representation.pt").write_bytes(b"weights")
+    dst = tmp_path / "study" / "goal_model"
+    dst.parent.mkdir()
+    adopt_goal_model(src, dst, settings)
+    assert (dst / "representation.pt").read_bytes() == b"weights"
+    assert json.loads((dst / "goal_model.json").read_text()) == index
+    adopt_goal_model(src, dst, settings)  # the same model again: fine
+    (src / "representation.pt").write_bytes(b"other weights")
+    with pytest.raises(ValueError, match="holds another goal model"):
+        adopt_goal_model(src, dst, settings)
+    assert (dst / "representation.pt").read_bytes() == b"weights"  # kept
+    with pytest.raises(ValueError, match="box1_open_keyframe, not box1_close_keyframe"):
+        adopt_goal_model(
+            src, tmp_path / "x", RlSettings(skill="close", mode="keyframe")
+        )
+    del index["values"]
+    (src / "goal_model.json").write_text(json.dumps(index))
+    with pytest.raises(ValueError, match="no MRP 'values'"):
+        adopt_goal_model(src, tmp_path / "y", settings)
+    with pytest.raises(ValueError, match="--goal-model .*: no goal_model.json"):
+        adopt_goal_model(tmp_path / "none", tmp_path / "z", settings)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

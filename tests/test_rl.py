@@ -520,3 +520,24 @@ def test_keyframe_dwell_and_settled_frame(scenario):
     assert t_held[-1] == pytest.approx(held.sim_seconds)
     with pytest.raises(ValueError, match="keyframe_dwell"):
         rl.RolloutDiagram(*args, keyframe_dwell=-1.0)
+    # An RL run's rollouts: the settings' return, rest and settled frame.
+    from lfd_drake.experiments.reinforcement import rollout_diagram
+    from lfd_drake.experiments.settings import RlSettings
+
+    for settings, want in (
+        (RlSettings(mode="keyframe"), ("last", 0.5, True)),
+        (
+            RlSettings(
+                mode="keyframe",
+                keyframe_return="mean",
+                keyframe_dwell=0.0,
+                keyframe_settled_frame=False,
+            ),
+            ("mean", 0.0, False),
+        ),
+    ):
+        run = rollout_diagram(
+            settings, model, rep, hmm, values, scenario=scenario, record_period=None
+        )
+        got = (run.keyframe_return, run.keyframe_dwell, run.keyframe_final_frame)
+        assert got == want

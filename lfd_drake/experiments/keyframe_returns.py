@@ -66,6 +66,7 @@ from lfd_drake.rl import ActionDemosFromDataset, FitActionModel
 __all__ = [
     "GoalParts",
     "RETURN_VARIANTS",
+    "adopt_goal_model",
     "floored_goal",
     "format_returns",
     "record_rollouts",
@@ -199,7 +200,7 @@ def _index_task(index: dict[str, Any], where: Path) -> str:
     )
 
 
-def _adopt_goal_model(src: Path, dst: Path, settings: RlSettings) -> None:
+def adopt_goal_model(src: Path, dst: Path, settings: RlSettings) -> None:
     """Copies the saved goal model ``src`` to ``dst`` (the study's own), checking
     it is of the task; an existing ``dst`` must hold the same files."""
     index_file = src / "goal_model.json"
@@ -251,9 +252,9 @@ def record_rollouts(
     is refused, the stored latents are of the first)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    positives, imperfect, _ = prepare_demos(out, settings, data, progress=progress)
     if goal_model is not None:
-        _adopt_goal_model(Path(goal_model), out / "goal_model", settings)
+        adopt_goal_model(Path(goal_model), out / "goal_model", settings)
+    positives, imperfect, _ = prepare_demos(out, settings, data, progress=progress)
     if (out / "goal_model" / "goal_model.json").exists():
         rep, hmm, index = LoadGoalModel(out / "goal_model")
         task = _index_task(index, out / "goal_model" / "goal_model.json")
