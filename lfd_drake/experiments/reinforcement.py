@@ -464,7 +464,8 @@ def _resumable(
     return Resumable(
         out_dir=out,
         experiment="rl",
-        wanted=[(m, s) for m in methods for s in seeds],
+        # Seed-major: a run stopped part-way has about as many runs per method.
+        wanted=[(m, s) for s in seeds for m in methods],
         record_key=lambda r: (r["method"], int(r["seed"])),
         plan=plan,
         unpack=unpack,
