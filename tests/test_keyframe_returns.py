@@ -12,6 +12,7 @@ from lfd_drake.experiments.keyframe_returns import (
     GoalParts,
     adopt_goal_model,
     floored_goal,
+    monitor_accuracy,
     score_returns,
 )
 from lfd_drake.experiments.settings import RlSettings
@@ -58,6 +59,12 @@ def test_returns_rank_successes_and_floor_keeps_rows_stochastic() -> None:
     # look at the end of the execution rank every success first.
     for name in ("filtered_last", "smoothed_last", "floored_last", "monitor_margin"):
         assert auc["keyframes"][name] == 1.0, name
+    # The monitor's verdict: every success ends in a terminal state at a usual
+    # likelihood, every failure back at the start.
+    acc = monitor_accuracy(rollouts, goal)
+    assert acc == {"keyframes": 1.0, "with_settled": 1.0}
+    half_wrong = [{**r, "success": not r["success"]} for r in rollouts[::2]]
+    assert monitor_accuracy(rollouts[1::2] + half_wrong, goal)["keyframes"] == 0.5
     # Only one class: no AUC.
     assert score_returns(rollouts[:6], goals)["keyframes"]["filtered_sum"] is None
 

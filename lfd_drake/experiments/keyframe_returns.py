@@ -69,6 +69,7 @@ __all__ = [
     "adopt_goal_model",
     "floored_goal",
     "format_returns",
+    "monitor_accuracy",
     "record_rollouts",
     "run_return_study",
     "score_returns",
@@ -161,6 +162,24 @@ def score_returns(
                 ok = np.asarray(r["valid"], bool)[:cut]
                 scores.append(fn(goals[which], Z, ok) if ok.any() else -np.inf)
             out[frames][name] = ranking_auc(labels, scores)
+    return out
+
+
+def monitor_accuracy(
+    rollouts: Sequence[dict[str, Any]], goal: GoalHMM
+) -> dict[str, float | None]:
+    """The goal model's monitoring accuracy (its verdict at its threshold against
+    success) on the keyframes and with the settled frame:
+    ``{frames: accuracy}`` (None without a rollout that saw anything)."""
+    out: dict[str, float | None] = {}
+    for frames, cut in (("keyframes", -1), ("with_settled", None)):
+        correct = []
+        for r in rollouts:
+            Z = np.asarray(r["latent"], float)[:cut]
+            ok = np.asarray(r["valid"], bool)[:cut]
+            if ok.any():
+                correct.append(goal.monitor(Z[ok]).success == bool(r["success"]))
+        out[frames] = float(np.mean(correct)) if correct else None
     return out
 
 
@@ -361,6 +380,7 @@ def run_return_study(
                 "n_success": int(sum(success)),
                 "success_by_source": by_source,
                 "auc": score_returns(rollouts, goals),
+                "monitor_accuracy": monitor_accuracy(rollouts, goals["base"].goal),
             }
         summary["goal_states"] = {
             k: int(g.goal.n_states_) for k, g in goals.items() if k != "floored"
@@ -383,6 +403,8 @@ def format_returns(summary: dict[str, Any]) -> str:
         f"{s}: {d['n_success']}/{d['n']} successes {d['success_by_source']}"
         for s, d in summary["sets"].items()
     ]
+    acc = [summary["sets"][s].get("monitor_accuracy", {}).get(f) for s, f in cols]
+    rows.append(["monitor accuracy"] + ["-" if c is None else f"{c:.3f}" for c in acc])
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = [f"{summary['task']}: ROC AUC of each return against success"]
     lines += [
