@@ -94,6 +94,13 @@ def test_one_run_records_physics_consistent_executions(rl_run):
     assert rec["monitoring_accuracy_during_rl"] == pytest.approx(
         np.mean([r["monitor_correct"] for r in every])
     )
+    # The goal model on disk carries its task and MRP values (a return study can
+    # score with it: keyframe-returns --goal-model).
+    index = json.loads(
+        (out / "runs" / "pca_s0" / "goal_model" / "goal_model.json").read_text()
+    )
+    assert index["task"] == "box1_open_keyframe"
+    assert index["values"] == pytest.approx(rec["goal_model"]["values"])
     # The greedy executions' ground-truth lid traces end where the lid came to rest.
     for trace, (r,) in zip(rec["greedy_lid_angle"], greedy, strict=True):
         assert len(trace["t"]) == len(trace["angle"]) > 10
@@ -169,7 +176,23 @@ def test_runs_stored_before_the_dwell_option_read_keyframes_mid_motion():
     assert upgrade_rl_settings(old) == mid
     assert upgrade_rl_settings(old) != dc.asdict(RlSettings(mode="keyframe"))
     assert RlSettings().keyframe_dwell == 0.5
-    assert RlSettings().keyframe_return == "mean"
+    assert RlSettings().keyframe_return == "last"
+
+
+def test_runs_stored_before_the_settled_frame_read_none():
+    # Stored before ``keyframe_settled_frame`` existed (the runs of the mean
+    # return): no frame after the settle period, reused under --no-settled-frame.
+    before = dc.asdict(
+        RlSettings(
+            mode="keyframe", keyframe_return="mean", keyframe_settled_frame=False
+        )
+    )
+    old = {k: v for k, v in before.items() if k != "keyframe_settled_frame"}
+    assert upgrade_rl_settings(old) == before
+    assert upgrade_rl_settings(old) != dc.asdict(
+        RlSettings(mode="keyframe", keyframe_return="mean")
+    )
+    assert RlSettings().keyframe_settled_frame is True
 
 
 def test_rl_on_stored_data_needs_the_pcae_that_made_its_features(tmp_path, monkeypatch):
