@@ -403,7 +403,8 @@ class RlSettings:
     #: positives the mean and the last both reach 1.00 at rest; with the 8
     #: positives a scenario records the mean falls to 0.62 (0.80 with the settled
     #: frame) while the last reward of the settled frame stays at 1.00 on open
-    #: and close, the one return that ranked every set perfectly.
+    #: and close (as do its smoothed, floored and fewer-state variants; this one
+    #: is the thesis's forward-filtered reward, unmodified).
     keyframe_return: str = _opt(
         "last",
         "keyframe mode's return from the keyframes' rewards",
