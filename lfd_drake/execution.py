@@ -276,6 +276,32 @@ def _local_executor(workers: int) -> Any:
     )
 
 
+def _quiet_loky_shutdown_race() -> None:
+    """Keeps a stop's output to its one line: loky's manager thread, shut down
+    with ``kill_workers=True`` while jobs still wait in its queue, drops their
+    work items and then looks one of them up again (a ``KeyError`` printed as
+    "Exception in thread ExecutorManagerThread" after the workers are already
+    killed). From the first stop on, that one exception of that thread is not
+    printed; every other thread exception goes to the hook as before."""
+    import threading
+
+    previous = threading.excepthook
+    if getattr(previous, "lfd_drake_quiet_loky", False):
+        return
+
+    def hook(args: Any) -> None:
+        thread = args.thread
+        if not (
+            thread is not None
+            and thread.name == "ExecutorManagerThread"
+            and issubclass(args.exc_type, KeyError)
+        ):
+            previous(args)
+
+    hook.lfd_drake_quiet_loky = True  # type: ignore[attr-defined]
+    threading.excepthook = hook
+
+
 def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
     """The loky pool; on a broken pool, the jobs that had not started go to a fresh
     pool and those that had started each to a one-process pool of their own, side
@@ -333,6 +359,7 @@ def _run_local(jobs: Sequence[Job], workers: int) -> Iterator[JobResult]:
                 # makes that thread fail and the interpreter's exit hang.
                 stopped = True
                 if ex is not None:
+                    _quiet_loky_shutdown_race()
                     ex.shutdown(wait=False, kill_workers=True)
                 raise
             finally:

@@ -252,8 +252,8 @@ def nap(mark, seconds):
 
 exit_on_sigterm()
 marks = sys.argv[1]
-run_jobs(
-    [Job(f"nap{i}", nap, {"mark": f"{marks}/{i}", "seconds": 300}) for i in range(2)],
+run_jobs(  # two running, six waiting in the pool's queue
+    [Job(f"nap{i}", nap, {"mark": f"{marks}/{i}", "seconds": 300}) for i in range(8)],
     backend="local",
     workers=2,
 )
@@ -287,11 +287,16 @@ def test_sigterm_stops_a_local_run_and_its_workers(tmp_path):
     import sys
     import time
 
-    proc = subprocess.Popen([sys.executable, "-c", _SIGTERM_SCRIPT, str(tmp_path)])
+    err = tmp_path / "stderr.txt"
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SIGTERM_SCRIPT, str(marks)], stderr=err.open("w")
+    )
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 120
-        while len(list(tmp_path.iterdir())) < 2:  # both jobs running in workers
+        while len(list(marks.iterdir())) < 2:  # two jobs running in workers
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.2)
         workers = _children(proc.pid)
@@ -302,6 +307,9 @@ def test_sigterm_stops_a_local_run_and_its_workers(tmp_path):
         while any(_alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert not any(_alive(w) for w in workers)  # not left running, orphaned
+        # A clean stop: no traceback of the pool's manager thread (loky drops the
+        # waiting jobs' work items, then looks one up again).
+        assert "Traceback" not in err.read_text(), err.read_text()
     finally:  # nothing left behind, even when the test fails
         proc.kill()
         proc.wait()
