@@ -78,6 +78,13 @@ __all__ = [
 #: Transition floor of the ``floored_*`` variants: every transition gets at least
 #: this probability (rows renormalised), so belief can leave an absorbing state.
 TRANSITION_FLOOR = 0.02
+#: The frames a return or verdict is scored on, and where a rollout's stored
+#: frames are cut: its keyframes (the settled frame, stored last, left out) or
+#: all of them.
+FRAME_CHOICES: tuple[tuple[str, int | None], ...] = (
+    ("keyframes", -1),
+    ("with_settled", None),
+)
 #: Goal-HMM state candidates of the ``fewer_states_*`` variants (the default
 #: candidates start at 5, for demonstrations of 4-8 keyframes).
 FEWER_STATES = (2, 3, 4)
@@ -153,7 +160,7 @@ def score_returns(
     usable = [r for r in rollouts if np.asarray(r["valid"], bool)[:-1].any()]
     labels = np.array([bool(r["success"]) for r in usable])
     out: dict[str, dict[str, float | None]] = {}
-    for frames, cut in (("keyframes", -1), ("with_settled", None)):
+    for frames, cut in FRAME_CHOICES:
         out[frames] = {}
         for name, (which, fn) in RETURN_VARIANTS.items():
             scores = []
@@ -172,7 +179,7 @@ def monitor_accuracy(
     success) on the keyframes and with the settled frame:
     ``{frames: accuracy}`` (None without a rollout that saw anything)."""
     out: dict[str, float | None] = {}
-    for frames, cut in (("keyframes", -1), ("with_settled", None)):
+    for frames, cut in FRAME_CHOICES:
         correct = []
         for r in rollouts:
             Z = np.asarray(r["latent"], float)[:cut]
@@ -278,13 +285,12 @@ def record_rollouts(
         rep, hmm, index = LoadGoalModel(out / "goal_model")
         task = _index_task(index, out / "goal_model" / "goal_model.json")
         stored = (index.get("method"), index.get("seed"), task)
-        wanted = (method, seed, settings.task)
-        if goal_model is not None:  # its own method and seed
-            wanted = (index.get("method"), index.get("seed"), settings.task)
-        if stored != wanted:
+        # An adopted --goal-model has its own method and seed (its task is
+        # checked by adopt_goal_model); a trained one must be the one asked for.
+        if goal_model is None and stored != (method, seed, settings.task):
             raise ValueError(
                 f"{out / 'goal_model'}: holds the goal model of method, seed, task "
-                f"{stored}, not {wanted}; use another --out"
+                f"{stored}, not {(method, seed, settings.task)}; use another --out"
             )
         values = np.asarray(index["values"], float)
     else:
@@ -393,7 +399,7 @@ def run_return_study(
 
 def format_returns(summary: dict[str, Any]) -> str:
     """The AUC table: one row per variant, one column per set and frame choice."""
-    cols = [(s, f) for s in summary["sets"] for f in ("keyframes", "with_settled")]
+    cols = [(s, f) for s in summary["sets"] for f, _ in FRAME_CHOICES]
     head = ["return"] + [f"{s}/{f}" for s, f in cols]
     rows = [head]
     for v in RETURN_VARIANTS:
@@ -416,7 +422,7 @@ def format_returns(summary: dict[str, Any]) -> str:
 def _plot(summary: dict[str, Any], path: Path) -> None:
     from matplotlib.figure import Figure
 
-    cols = [(s, f) for s in summary["sets"] for f in ("keyframes", "with_settled")]
+    cols = [(s, f) for s in summary["sets"] for f, _ in FRAME_CHOICES]
     names = list(RETURN_VARIANTS)
     fig = Figure(figsize=(1.0 + 0.9 * len(names), 3.6), layout="constrained")
     ax = fig.subplots()

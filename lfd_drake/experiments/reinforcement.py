@@ -72,7 +72,7 @@ from lfd_drake.fileio import atomic_write_text
 from lfd_drake.learning.goal_model import GoalHMM
 from lfd_drake.learning.goal_store import SaveGoalModel
 from lfd_drake.learning.pipeline import expand_methods
-from lfd_drake.learning.protocols import Representation
+from lfd_drake.learning.protocols import Representation, StateValues
 from lfd_drake.perception.systems import PCAE_ENV, PcaeIdentity, PcaeMismatch
 from lfd_drake.rl import (
     ActionDemo,
@@ -136,7 +136,7 @@ def rollout_diagram(
     action_model: ActionModel,
     representation: Representation,
     goal_hmm: GoalHMM,
-    values: np.ndarray,
+    values: StateValues | np.ndarray,
     *,
     scenario: Scenario | None = None,
     **options: Any,
