@@ -45,6 +45,14 @@ cameras:
     label: true
 depth_noise:
   enabled: true
+# Where perception looks: box1 over its pose range (x 0.48-0.52, y -0.04-0.04,
+# yaw 82-98 deg; 0.2 x 0.3 m, 0.13 m high) with the lid's whole swing (to 2 rad:
+# 0.37 m high, 0.2 m past the hinge), and 5 cm more on every side. With
+# `crop: true` (`--crop-cameras`) the camera renders only the window where this
+# box appears (326 x 335 of the 640 x 480 pixels).
+perception_region:
+  lower: [0.25, -0.25, 0.0]
+  upper: [0.75, 0.30, 0.45]
 robot:
   # The cameras render the Panda at 1000 triangles a mesh, Meshcat at 4000
   # (a third less CPU a frame; the PCAE features move less than by another

@@ -83,6 +83,7 @@ from lfd_drake.rl import (
     RecordActionDemos,
     RlConfig,
     RolloutDiagram,
+    RolloutOverrides,
     RunPolicySearch,
     SaveActionDemos,
     TrainGoalModel,
@@ -124,10 +125,11 @@ def rl_config(settings: RlSettings, seed: int) -> RlConfig:
 
 
 def rollout_scenario(settings: RlSettings) -> Scenario:
-    """The scenario the rollouts run in."""
-    # No colour images: perception uses depth and labels only.
+    """The scenario the rollouts run in: no colour images (perception uses depth
+    and labels only); with ``crop_cameras`` cropped to its perception region."""
     return LoadScenario(
-        filename=settings.scenario_file, data="cameras: {camera: {rgb: false}}"
+        filename=settings.scenario_file,
+        data=RolloutOverrides(crop_cameras=settings.crop_cameras),
     )
 
 

@@ -81,10 +81,12 @@ LEGACY_SETTINGS: dict[str, Any] = {"contrastive_margin": "literal"}
 #: stored before it existed evaluated every near-miss kind in the standard mix).
 MONITORING_LEGACY_SETTINGS: dict[str, Any] = {"apart_kinds": []}
 #: The RL records' own: ``keyframe_dwell`` (before it existed keyframes were read
-#: mid-motion) and ``keyframe_settled_frame`` (no settled frame then).
+#: mid-motion), ``keyframe_settled_frame`` (no settled frame then) and
+#: ``crop_cameras`` (full images).
 RL_LEGACY_SETTINGS: dict[str, Any] = {
     "keyframe_dwell": 0.0,
     "keyframe_settled_frame": False,
+    "crop_cameras": False,
 }
 #: Near-miss kinds whose failure the object-centric inputs cannot show (the
 #: monitoring experiment's default ``apart_kinds``; ``skill/kind`` or ``kind``):
@@ -424,6 +426,14 @@ class RlSettings:
         True,
         "keyframe mode: no frame at the end of the settle period",
         flag="--no-settled-frame",
+    )
+    #: The rollouts' cameras render only the window of the scenario's
+    #: ``perception_region`` (``lfd_drake.sim.camera_crop``): the window's pixels
+    #: are the full image's, the features those of the full image up to float
+    #: rounding, and box1's rollouts about a quarter cheaper (docs/performance.md).
+    #: The demonstrations are recorded with the full image either way.
+    crop_cameras: bool = _opt(
+        False, "rollouts render only the scenario's perception_region window"
     )
     save_rollouts: bool = _opt(False, "replay every rollout")
     html: bool = _opt(True, "no HTML replays", flag="--no-html")

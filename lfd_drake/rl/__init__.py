@@ -37,6 +37,7 @@ from lfd_drake.rl.rollout import (
     KEYFRAME_RETURNS,
     RolloutDiagram,
     RolloutJob,
+    RolloutOverrides,
     RolloutResult,
     RolloutSpec,
 )
@@ -91,6 +92,7 @@ __all__ = [
     "RlConfig",
     "RolloutDiagram",
     "RolloutJob",
+    "RolloutOverrides",
     "RolloutResult",
     "RolloutSpec",
     "RunPolicySearch",

@@ -93,6 +93,7 @@ __all__ = [
     "KEYFRAME_RETURNS",
     "RolloutDiagram",
     "RolloutJob",
+    "RolloutOverrides",
     "RolloutResult",
     "RolloutSpec",
 ]
@@ -102,6 +103,14 @@ KEYFRAME_RETURNS = ("sum", "mean", "last")
 
 #: Consecutive certain frames before an early stop (``RlConfig.early_stop``).
 EARLY_STOP_FRAMES = 3
+
+
+def RolloutOverrides(*, crop_cameras: bool = False) -> str:
+    """The YAML a rollout layers over its scenario file: no colour images
+    (perception reads depth and labels only) and, with ``crop_cameras``, the
+    cameras cropped to the scenario's ``perception_region``."""
+    data = "cameras: {camera: {rgb: false}}"
+    return data + "\nperception_region: {crop: true}" if crop_cameras else data
 
 
 @dc.dataclass

@@ -28,6 +28,7 @@ from pydrake.systems.sensors import CameraConfig
 from pydrake.visualization import VisualizationConfig
 
 from lfd_drake.fileio import yaml_error_message
+from lfd_drake.sim.camera_crop import CropCamera
 from lfd_drake.sim.panda import HOME_Q, VISUAL_MAX_FACES
 
 
@@ -147,6 +148,23 @@ class DepthNoiseConfig:
     max_range: float = 4.0
 
 
+@dc.dataclass
+class PerceptionRegion:
+    """A world box [m] that holds everything perception needs to see: the
+    objects over their pose ranges with their parts' whole motion, and a margin.
+
+    With ``crop``, :func:`LoadScenario` crops every camera to the pixels where
+    the box appears (:func:`lfd_drake.sim.camera_crop.CropCamera`): the same
+    sensor, but only that window is rendered, noised and segmented. Its pixels
+    are the full image's, so perception sees what it saw in the full image as
+    long as the box holds the object. Empty ``lower`` / ``upper``: no region.
+    """
+
+    lower: list[float] = dc.field(default_factory=list)
+    upper: list[float] = dc.field(default_factory=list)
+    crop: bool = False
+
+
 def _default_plant_config() -> MultibodyPlantConfig:
     return MultibodyPlantConfig(
         time_step=0.004,
@@ -173,6 +191,7 @@ class Scenario:
     pieces: PiecesConfig = dc.field(default_factory=PiecesConfig)
     cameras: dict[str, CameraConfig] = dc.field(default_factory=dict)
     depth_noise: DepthNoiseConfig = dc.field(default_factory=DepthNoiseConfig)
+    perception_region: PerceptionRegion = dc.field(default_factory=PerceptionRegion)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     visualization: VisualizationConfig = dc.field(
         default_factory=lambda: VisualizationConfig(
@@ -191,6 +210,43 @@ def _check_range(where: str, field: str, values: list[float]) -> None:
         raise ScenarioError(
             f"{where}: {field} must be [low, high] with low <= high, got {values}"
         )
+
+
+def _check_region(where: str, region: PerceptionRegion) -> None:
+    lo, hi = region.lower, region.upper
+    if not lo and not hi:
+        if region.crop:
+            raise ScenarioError(
+                f"{where}: perception_region.crop needs perception_region.lower "
+                "and .upper"
+            )
+        return
+    if len(lo) != 3 or len(hi) != 3 or not np.all(np.isfinite([*lo, *hi])):
+        raise ScenarioError(
+            f"{where}: perception_region.lower and .upper must be 3 finite "
+            f"numbers each, got {lo} and {hi}"
+        )
+    if not np.all(np.less(lo, hi)):
+        raise ScenarioError(
+            f"{where}: perception_region.lower {lo} must be below .upper {hi} "
+            "in x, y and z"
+        )
+
+
+def CropCameras(scenario: Scenario, where: str = "<scenario>") -> Scenario:
+    """``scenario`` with every camera cropped to its ``perception_region`` when
+    the region's ``crop`` is set (unchanged otherwise; idempotent)."""
+    region = scenario.perception_region
+    if not region.crop:
+        return scenario
+    try:
+        cameras = {
+            name: CropCamera(cam, region.lower, region.upper, name)
+            for name, cam in scenario.cameras.items()
+        }
+    except ValueError as e:
+        raise ScenarioError(f"{where}: {e}") from None
+    return dc.replace(scenario, cameras=cameras)
 
 
 def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
@@ -247,6 +303,7 @@ def ValidateScenario(scenario: Scenario, where: str = "<scenario>") -> Scenario:
             raise ScenarioError(
                 f"{where}: {field}.name must equal its key '{name}', got '{cam.name}'"
             )
+    _check_region(where, scenario.perception_region)
     noise = scenario.depth_noise
     if not 0.0 <= noise.dropout < 1.0:
         raise ScenarioError(
@@ -349,8 +406,10 @@ def LoadScenario(
 ) -> Scenario:
     """Loads a :class:`Scenario`: the defaults, then ``filename``, then ``data``.
 
-    Each layer overrides the fields it names. Raises :class:`ScenarioError` naming
-    the file (or ``<data>``) and the offending field.
+    Each layer overrides the fields it names; then, if the
+    ``perception_region`` says ``crop``, the cameras are cropped to it
+    (:func:`CropCameras`). Raises :class:`ScenarioError` naming the file (or
+    ``<data>``) and the offending field.
     """
     scenario = defaults if defaults is not None else Scenario()
     where = "<defaults>"
@@ -375,7 +434,7 @@ def LoadScenario(
             raise _load_error("<data>", e, doc) from e
         if scenario.base:
             raise ScenarioError("<data>: base: only a scenario file can name a base")
-    return ValidateScenario(scenario, where)
+    return CropCameras(ValidateScenario(scenario, where), where)
 
 
 def _load_file(path: Path, defaults: Scenario, seen: tuple[Path, ...]) -> Scenario:

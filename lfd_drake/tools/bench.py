@@ -66,6 +66,7 @@ def bench_station(
     object_name: str | None = None,
     seed: int = 0,
     render_samples: int = 10,
+    crop_cameras: bool = False,
 ) -> dict:
     """Real-time factors of the station running the scripted lid-opening path
     (for a container: the scripted pour, pieces and all).
@@ -76,8 +77,11 @@ def bench_station(
     - ``realtime_factor_with_rgb_camera``: the same with colour rendered too.
     - ``render_ms_per_frame``: depth + label render time per camera sample, and
       ``render_ms`` per image kind measured alone.
+
+    ``crop_cameras``: the cameras cropped to the scenario's perception region.
     """
-    base = LoadScenario(filename=scenario_file)
+    crop = "\nperception_region: {crop: true}" if crop_cameras else ""
+    base = LoadScenario(filename=scenario_file, data=crop)
     obj = object_name or base.objects[0].name
     cam = next(iter(base.cameras))
     results: dict = {"scenario": scenario_file, "object": obj, "seconds": seconds}
@@ -99,12 +103,12 @@ def bench_station(
     phys = run(base, False)
     results["realtime_factor_physics"] = round(phys.realtime_factor, 3)
     perception = LoadScenario(
-        filename=scenario_file, data=f"cameras: {{{cam}: {{rgb: false}}}}"
+        filename=scenario_file, data=f"cameras: {{{cam}: {{rgb: false}}}}" + crop
     )
     with_cam = run(perception, True)
     results["realtime_factor_with_camera"] = round(with_cam.realtime_factor, 3)
     rgb = LoadScenario(
-        filename=scenario_file, data=f"cameras: {{{cam}: {{rgb: true}}}}"
+        filename=scenario_file, data=f"cameras: {{{cam}: {{rgb: true}}}}" + crop
     )
     with_rgb = run(rgb, True)
     results["realtime_factor_with_rgb_camera"] = round(with_rgb.realtime_factor, 3)
@@ -273,6 +277,7 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
             "duration": s.duration,
             "settle": s.settle,
             "scenario": scenario,
+            "crop_cameras": s.crop_cameras,
         }
         if s.demos is not None:
             spec_options["demos"] = s.demos
@@ -298,7 +303,9 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
             seed=s.seed,
         )
     elif what == "station":
-        results = bench_station(scenario, seconds=s.seconds, seed=s.seed)
+        results = bench_station(
+            scenario, seconds=s.seconds, seed=s.seed, crop_cameras=s.crop_cameras
+        )
     elif what == "features":
         from lfd_drake.tools.bench_features import bench_features
 
@@ -309,6 +316,7 @@ def run_benchmark(what: str, settings: BenchSettings | None = None) -> dict:
             pcae_path=s.pcae,
             save=s.save,
             against=s.against,
+            crop_cameras=s.crop_cameras,
         )
     elif what == "pour":
         from lfd_drake.tools.pour_sweep import bench_pour
@@ -378,13 +386,15 @@ def MakeBenchRolloutSpec(
     settle: float = 1.5,
     seed: int = 0,
     scenario: str | Path | None = None,
+    crop_cameras: bool = False,
 ) -> tuple[object, dict]:
     """The :class:`~lfd_drake.rl.rollout.RolloutSpec` the rollout benchmark runs: box1
     open, continuous, the goal model ``method`` trained for ``epochs`` on
     ``demos`` positives (:func:`_bench_positives`), a DMP (20 bases) fitted to
     their actions, lasting ``duration`` seconds (default: the demos' mean), in
     the station of ``scenario`` (default ``diagrams/box1.scenario.yaml``; e.g.
-    ``box1_fast.scenario.yaml`` for its 320x240 camera). The goal model's
+    ``box1_fast.scenario.yaml`` for its 320x240 camera), its cameras cropped to
+    the perception region with ``crop_cameras``. The goal model's
     quality does not matter for speed; its architecture does."""
     from lfd_drake import rl  # torch
 
@@ -404,7 +414,7 @@ def MakeBenchRolloutSpec(
     scenario = Path(scenario or scenario_file("box1"))
     spec = rl.RolloutSpec.FromFile(
         scenario,
-        "cameras: {camera: {rgb: false}}",
+        rl.RolloutOverrides(crop_cameras=crop_cameras),
         "box1",
         "open",
         model,

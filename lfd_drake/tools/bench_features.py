@@ -22,6 +22,7 @@ import numpy as np
 from lfd_drake.fileio import atomic_savez
 from lfd_drake.perception.evaluate import PerceptionProbe
 from lfd_drake.perception.systems import LoadPcae
+from lfd_drake.rl.rollout import RolloutOverrides
 from lfd_drake.sim.scenario import LoadScenario
 
 __all__ = ["bench_features", "feature_distances"]
@@ -30,10 +31,13 @@ __all__ = ["bench_features", "feature_distances"]
 FEATURES_FORMAT = "lfd_drake.bench_features/1"
 
 
-def _views(scenario_file: str, seed_offset: int, views: int, seed: int, pcae) -> list:
-    """The features of ``views`` seeded views (NaN rows where nothing was seen)."""
+def _views(
+    scenario_file: str, seed_offset: int, views: int, seed: int, pcae, crop: bool
+) -> list:
+    """The features of ``views`` seeded views (NaN rows where nothing was seen),
+    the cameras cropped to the perception region with ``crop``."""
     scenario = LoadScenario(
-        filename=scenario_file, data="cameras: {camera: {rgb: false}}"
+        filename=scenario_file, data=RolloutOverrides(crop_cameras=crop)
     )
     scenario.random_seed += seed_offset
     probe = PerceptionProbe(scenario, scenario.objects[0].name, pcae=pcae)
@@ -66,11 +70,14 @@ def bench_features(
     pcae_path: str | None = None,
     save: str | os.PathLike[str] | None = None,
     against: str | os.PathLike[str] | None = None,
+    crop_cameras: bool = False,
 ) -> dict[str, Any]:
     """The features of ``views`` views per object scenario against another
     depth-noise draw (``noise_draw``) and, with ``against``, against a saved run
     (``against``: its path and the distances, per object too). ``save`` writes
     this run's features (an existing file is an error, checked first).
+    ``crop_cameras``: the cameras cropped to each scenario's perception region
+    (the noise-draw views too).
 
     Raises:
         FileExistsError: ``save`` exists.
@@ -84,14 +91,15 @@ def bench_features(
     pcae = LoadPcae(pcae_path)
     now, other = [], []
     for f in scenario_files:
-        now += _views(f, 0, views, seed, pcae)
-        other += _views(f, 1, views, seed, pcae)
+        now += _views(f, 0, views, seed, pcae, crop_cameras)
+        other += _views(f, 1, views, seed, pcae, crop_cameras)
     A, B = np.asarray(now), np.asarray(other)
     objects = np.repeat(names, views)
     out: dict[str, Any] = {
         "objects": names,
         "views": int(len(A)),
         "seed": int(seed),
+        "crop_cameras": bool(crop_cameras),
         "noise_draw": feature_distances(A, B),
         "per_object": {
             n: {"noise_draw": feature_distances(A[objects == n], B[objects == n])}

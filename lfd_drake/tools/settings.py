@@ -131,6 +131,11 @@ class BenchSettings:
         "features: compare with the features a run with --save wrote",
         metavar="FILE",
     )
+    crop_cameras: bool = _opt(
+        False,
+        "station, features, rollouts: cameras render only the scenario's "
+        "perception_region window",
+    )
     #: ``None``: 1, or 0 (no pinning) for ``rollouts`` (spread over processes).
     cores: int | None = _opt(
         None, "pin to this many cores (0: no pinning; default 1, rollouts: 0)"
