@@ -45,6 +45,12 @@ cameras:
     label: true
 depth_noise:
   enabled: true
+# Where perception looks: the cabinet over its pose range with the drawer pulled out to
+# its limit (0.15 m, handle 5.7 cm beyond: to y = -0.36) and 5 cm more. `crop: true`
+# (`--crop-cameras`) renders only the window where it appears.
+perception_region:
+  lower: [0.25, -0.42, 0.0]
+  upper: [0.75, 0.22, 0.25]
 robot:
   # The cameras render the Panda at 1000 triangles a mesh, Meshcat at 4000
   # (a third less CPU a frame; the PCAE features move less than by another

@@ -45,6 +45,12 @@ cameras:
     label: true
 depth_noise:
   enabled: true
+# Where perception looks: sqr1 over its pose range with the lid's whole swing (box1's region,
+# which holds it with 5 cm to spare). `crop: true`
+# (`--crop-cameras`) renders only the window where it appears.
+perception_region:
+  lower: [0.25, -0.25, 0.0]
+  upper: [0.75, 0.30, 0.45]
 robot:
   # The cameras render the Panda at 1000 triangles a mesh, Meshcat at 4000
   # (a third less CPU a frame; the PCAE features move less than by another

@@ -44,17 +44,24 @@ def test_the_crop_keeps_the_sensor_and_is_idempotent():
     assert small[1] + small[3] <= y0 + crop.height
 
 
-def test_cropped_images_and_segmentation_are_the_full_images_window():
+#: The packaged scenarios with a perception region (two_boxes has none).
+REGION_SCENARIOS = ["box1", "box2", "sqr1", "oct1", "drawer", "bowl"]
+
+
+@pytest.mark.parametrize("name", REGION_SCENARIOS)
+def test_cropped_images_and_segmentation_are_the_full_images_window(name):
     from lfd_drake.perception.evaluate import PerceptionProbe
 
-    full_s, crop_s = _box1(NO_NOISE), _box1(NO_NOISE + CROP)
-    full = PerceptionProbe(full_s, "box1", pcae=None)
-    crop = PerceptionProbe(crop_s, "box1", pcae=None)
+    full_s = LoadScenario(filename=scenario_file(name), data=NO_NOISE)
+    crop_s = LoadScenario(filename=scenario_file(name), data=NO_NOISE + CROP)
+    obj = full_s.objects[0].name
+    full = PerceptionProbe(full_s, obj, pcae=None)
+    crop = PerceptionProbe(crop_s, obj, pcae=None)
     cam_f, cam_c = full_s.cameras["camera"], crop_s.cameras["camera"]
     x0, y0 = np.subtract(cam_f.principal_point(), cam_c.principal_point()).astype(int)
     window = np.s_[y0 : y0 + cam_c.height, x0 : x0 + cam_c.width]
     rng_f, rng_c = np.random.default_rng(3), np.random.default_rng(3)
-    for k in range(4):
+    for k in range(4 if name == "box1" else 2):
         a = full.View(rng_f, arm_near_box=(k % 2 == 1))
         b = crop.View(rng_c, arm_near_box=(k % 2 == 1))
         assert b["depth"].shape == (cam_c.height, cam_c.width)
@@ -62,7 +69,10 @@ def test_cropped_images_and_segmentation_are_the_full_images_window():
         d_a, d_b = a["depth"][window], b["depth"]
         np.testing.assert_array_equal(np.isfinite(d_a), np.isfinite(d_b))
         finite = np.isfinite(d_a)
-        assert np.max(np.abs(d_a[finite] - d_b[finite])) < 1e-5
+        # The depth buffer's precision: tens of micrometres at a few pixels
+        # (the depth noise's sigma is 1.2 mm), most pixels equal.
+        diff = np.abs(d_a[finite] - d_b[finite])
+        assert np.max(diff) < 1e-4 and np.median(diff) == 0
         # The object is segmented from the same points (up to one at a
         # threshold, by float rounding) and posed alike.
         assert len(a["points"]) > 2000

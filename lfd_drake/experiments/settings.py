@@ -429,8 +429,9 @@ class RlSettings:
     )
     #: The rollouts' cameras render only the window of the scenario's
     #: ``perception_region`` (``lfd_drake.sim.camera_crop``): the window's pixels
-    #: are the full image's, the features those of the full image up to float
-    #: rounding, and box1's rollouts about a quarter cheaper (docs/performance.md).
+    #: are the full image's (the depth within 0.1 mm), the features those of the
+    #: full image within a depth-noise draw, and box1's rollouts about a quarter
+    #: cheaper (docs/performance.md).
     #: The demonstrations are recorded with the full image either way.
     crop_cameras: bool = _opt(
         False, "rollouts render only the scenario's perception_region window"

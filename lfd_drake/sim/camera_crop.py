@@ -4,8 +4,9 @@ pixels rendered.
 A crop of a pinhole camera is a pinhole camera: the same focal lengths, the image
 ``width x height`` of the window and the principal point shifted by the window's
 corner. Rendered with those intrinsics, the window's pixels are the full image's
-(depth within float rounding, labels and colours exactly): what is not rendered
-is what lies outside the window. :func:`CameraWindow` finds the window of a
+(labels exactly, depth within the depth buffer's precision: at most tens of
+micrometres, at a few pixels); what is not rendered is what lies outside the
+window. :func:`CameraWindow` finds the window of a
 world box (the scenario's ``perception_region``), :func:`CropCamera` makes the
 cropped config. The crop is idempotent: cropping a cropped camera to the same
 box returns it unchanged.
