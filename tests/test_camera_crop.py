@@ -7,9 +7,14 @@ import pytest
 
 from lfd_drake.resources import scenario_file
 from lfd_drake.sim.camera_crop import CameraWindow
-from lfd_drake.sim.scenario import DumpScenario, LoadScenario, ScenarioError
+from lfd_drake.sim.scenario import (
+    CROP_CAMERAS,
+    DumpScenario,
+    LoadScenario,
+    ScenarioError,
+)
 
-CROP = "perception_region: {crop: true}"
+CROP = CROP_CAMERAS
 NO_NOISE = "cameras: {camera: {rgb: false}}\ndepth_noise: {enabled: false}\n"
 
 

@@ -75,7 +75,7 @@ from lfd_drake.rl.trajectory_sources import (
     ObjectFrameRollout,
 )
 from lfd_drake.sim.replay import AddTrajectoryLogger, TrajectoryLog
-from lfd_drake.sim.scenario import DumpScenario, LoadScenario, Scenario
+from lfd_drake.sim.scenario import CROP_CAMERAS, DumpScenario, LoadScenario, Scenario
 from lfd_drake.sim.station import (
     GetPlant,
     MakeControllerPlant,
@@ -110,7 +110,7 @@ def RolloutOverrides(*, crop_cameras: bool = False) -> str:
     (perception reads depth and labels only) and, with ``crop_cameras``, the
     cameras cropped to the scenario's ``perception_region``."""
     data = "cameras: {camera: {rgb: false}}"
-    return data + "\nperception_region: {crop: true}" if crop_cameras else data
+    return f"{data}\n{CROP_CAMERAS}" if crop_cameras else data
 
 
 @dc.dataclass

@@ -165,6 +165,10 @@ class PerceptionRegion:
     crop: bool = False
 
 
+#: The YAML layer that crops a scenario's cameras to its perception region.
+CROP_CAMERAS = "perception_region: {crop: true}"
+
+
 def _default_plant_config() -> MultibodyPlantConfig:
     return MultibodyPlantConfig(
         time_step=0.004,

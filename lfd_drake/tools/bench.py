@@ -27,7 +27,7 @@ from lfd_drake.fileio import atomic_write_text
 from lfd_drake.perception.evaluate import PerceptionProbe
 from lfd_drake.perception.systems import LoadPcae
 from lfd_drake.resources import diagrams_dir, scenario_file
-from lfd_drake.sim.scenario import LoadScenario
+from lfd_drake.sim.scenario import CROP_CAMERAS, LoadScenario
 from lfd_drake.sim.station import MakeStation, RandomizeObjects, ResetRobot
 from lfd_drake.tools.pretrain import LidAngleProbe
 from lfd_drake.tools.settings import (
@@ -80,7 +80,7 @@ def bench_station(
 
     ``crop_cameras``: the cameras cropped to the scenario's perception region.
     """
-    crop = "\nperception_region: {crop: true}" if crop_cameras else ""
+    crop = f"\n{CROP_CAMERAS}" if crop_cameras else ""
     base = LoadScenario(filename=scenario_file, data=crop)
     obj = object_name or base.objects[0].name
     cam = next(iter(base.cameras))
