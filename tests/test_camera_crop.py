@@ -115,3 +115,19 @@ def test_rl_settings_crop_only_the_rollouts_cameras():
     assert not cropped.rgb
     # Runs stored before the option had full images.
     assert upgrade_rl_settings({"object": "box1"})["crop_cameras"] is False
+
+
+def test_bench_features_with_cropped_cameras_stay_within_a_noise_draw(tmp_path):
+    from lfd_drake.tools.bench_features import bench_features
+
+    files = [str(scenario_file("box1"))]
+    full = bench_features(files, views=4, save=tmp_path / "full.npz")
+    crop = bench_features(
+        files, views=4, against=tmp_path / "full.npz", crop_cameras=True
+    )
+    assert crop["crop_cameras"] is True and full["crop_cameras"] is False
+    assert crop["against"]["views"] == 4 and crop["against"]["unseen_mismatch"] == 0
+    # The crop is a new noise draw: as far from the full image's features as
+    # another draw (the noise moves them by about 0.7-0.8 on average).
+    noise = max(full["noise_draw"]["mean"], crop["noise_draw"]["mean"])
+    assert 0.2 < crop["against"]["mean"] < 2 * noise
