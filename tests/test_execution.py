@@ -290,9 +290,10 @@ def test_sigterm_stops_a_local_run_and_its_workers(tmp_path):
     err = tmp_path / "stderr.txt"
     marks = tmp_path / "marks"
     marks.mkdir()
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _SIGTERM_SCRIPT, str(marks)], stderr=err.open("w")
-    )
+    with err.open("w") as stderr:  # the child keeps its own copy of the handle
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _SIGTERM_SCRIPT, str(marks)], stderr=stderr
+        )
     workers: list[int] = []
     try:
         deadline = time.monotonic() + 120
