@@ -48,6 +48,7 @@ __all__ = ["ABLATIONS", "ThesisModel", "ThesisModelConfig"]
 
 _FILE_FORMAT = "lfd_drake.ThesisModel"
 _FILE_VERSION = 1
+_TERM_NAMES = ("L1", "L2", "L3", "L_C", "L_C_active", "L_final")
 
 
 # --------------------------------------------------------------------------- model
@@ -217,6 +218,63 @@ class ThesisModel:
         fine-tunes the copied modules.
         """
         cfg = self.config
+        arrays = self._init_for_fit(demos)
+        net = self._check_fitted()
+
+        data = self._prepare(arrays)
+        val_batch = self._prepare(validation) if validation else None
+        bs = data.n if cfg.batch_size is None else min(cfg.batch_size, data.n)
+        self.history_, self.history_terms_ = [], []
+        self.contrastive_active_fraction_ = None
+        self.val_history_, self.select_history_ = [], []
+        self.best_epoch_, self.best_score_ = None, None
+        best_state: dict[str, torch.Tensor] | None = None
+
+        gen = torch.Generator().manual_seed(cfg.seed)
+        optimizer = self.make_optimizer()
+        self.optimizer_ = optimizer
+        active_batches = total_batches = 0
+        # Warm-up of a transferred model: the copied modules get no gradient (Adam
+        # skips them, weight decay included) until epoch ``freeze``.
+        freeze = self._freeze_epochs if self._warm_start else 0
+        copied = [
+            p
+            for m in (net.encoder, net.decoder)
+            if m is not None
+            for p in m.parameters()
+        ]
+        with torch.random.fork_rng(devices=[]), _trainable_after(copied):
+            torch.manual_seed(cfg.seed + 1)  # dropout masks
+            if self._warm_start and self._select_copy and select_fn is not None:
+                # The copy before fine-tuning is a candidate too (epoch -1).
+                best_state = self._checkpoint(-1, None, select_fn, best_state)
+            for epoch in range(cfg.epochs):
+                if epoch in (0, freeze):
+                    for param in copied:
+                        param.requires_grad_(epoch >= freeze)
+                means, n_batches, active = self._train_epoch(
+                    net, data, bs, gen, optimizer
+                )
+                total_batches += n_batches
+                active_batches += active
+                self.history_.append(means["L_final"])
+                self.history_terms_.append(means)
+                if (epoch + 1) % cfg.eval_every == 0 or epoch == cfg.epochs - 1:
+                    best_state = self._checkpoint(
+                        epoch, val_batch, select_fn, best_state
+                    )
+        if cfg.contrastive and total_batches:
+            self.contrastive_active_fraction_ = active_batches / total_batches
+        self.best_epoch_ = keep_best_state(
+            net, best_state, cfg.epochs, self.best_epoch_
+        )
+        self._warm_start = False
+        return self
+
+    def _init_for_fit(self, demos: Sequence[Any]) -> list[tuple[np.ndarray, ...]]:
+        """Checks ``demos`` and (unless warm-starting) fits the standardization and
+        builds a fresh network; returns the demonstrations' ``(x, a)`` arrays."""
+        cfg = self.config
         if len(demos) == 0:
             raise ValueError("fit() needs at least one demonstration")
         arrays = [as_demo_arrays(d) for d in demos]
@@ -234,112 +292,84 @@ class ThesisModel:
                     f"pretrained modules expect x width {self.input_dim_} and a width "
                     f"{self.action_dim_}; got {input_dim} and {action_dim}"
                 )
+            return arrays
+        self.input_dim_, self.action_dim_ = input_dim, action_dim
+        frames = np.concatenate([x for x, _ in arrays], axis=0)
+        if cfg.standardize_inputs:
+            mean = frames.mean(axis=0)
+            std = frames.std(axis=0)
+            tiny = std <= 1e-8 * max(float(std.max()), 1.0)
+            std = np.where(tiny, 1.0, std)
         else:
-            self.input_dim_, self.action_dim_ = input_dim, action_dim
-            frames = np.concatenate([x for x, _ in arrays], axis=0)
-            if cfg.standardize_inputs:
-                mean = frames.mean(axis=0)
-                std = frames.std(axis=0)
-                tiny = std <= 1e-8 * max(float(std.max()), 1.0)
-                std = np.where(tiny, 1.0, std)
-            else:
-                mean = np.zeros(input_dim)
-                std = np.ones(input_dim)
-            self.x_mean_, self.x_std_ = mean, std
-            self.network_ = self._build_network(input_dim, action_dim)
+            mean = np.zeros(input_dim)
+            std = np.ones(input_dim)
+        self.x_mean_, self.x_std_ = mean, std
+        self.network_ = self._build_network(input_dim, action_dim)
+        return arrays
+
+    def _train_epoch(
+        self,
+        net: ThesisNetwork,
+        data: PaddedBatch,
+        bs: int,
+        gen: torch.Generator,
+        optimizer: torch.optim.Optimizer,
+    ) -> tuple[dict[str, float], int, int]:
+        """One pass over ``data`` in shuffled mini-batches of ``bs`` demonstrations:
+        the epoch's mean loss terms, its number of batches, and how many of them had
+        an active contrastive term."""
+        net.train()
+        order = torch.randperm(data.n, generator=gen)
+        sums = dict.fromkeys(_TERM_NAMES, 0.0)
+        n_batches = active = 0
+        for start in range(0, data.n, bs):
+            idx = order[start : start + bs]
+            k = int(data.lengths[idx].max())
+            batch = PaddedBatch(
+                data.x[idx, :k], data.a[idx, :k], data.lengths[idx], data.mask[idx, :k]
+            )
+            terms = thesis_losses(net, batch, self.config, generator=gen)
+            loss = terms["L_final"]
+            if loss.requires_grad:
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+            for name in _TERM_NAMES:
+                sums[name] += float(terms[name].detach())
+            n_batches += 1
+            active += int(terms["L_C_active"] > 0)
+        return {k_: v / n_batches for k_, v in sums.items()}, n_batches, active
+
+    def _checkpoint(
+        self,
+        epoch: int,
+        val_batch: PaddedBatch | None,
+        select_fn: Callable[[ThesisModel], float] | None,
+        best_state: dict[str, torch.Tensor] | None,
+    ) -> dict[str, torch.Tensor] | None:
+        """Records the validation loss and the selection score at ``epoch`` (eval
+        mode); returns the parameters to keep (these if they score best so far, ties
+        to the later epoch)."""
         net = self._check_fitted()
-
-        data = self._prepare(arrays)
-        val_batch = self._prepare(validation) if validation else None
-        n = data.n
-        bs = n if cfg.batch_size is None else min(cfg.batch_size, n)
-        self.history_, self.history_terms_ = [], []
-        self.contrastive_active_fraction_ = None
-        self.val_history_, self.select_history_ = [], []
-        self.best_epoch_, self.best_score_ = None, None
-        best_state: dict[str, torch.Tensor] | None = None
-
-        gen = torch.Generator().manual_seed(cfg.seed)
-        optimizer = self.make_optimizer()
-        self.optimizer_ = optimizer
-        term_names = ("L1", "L2", "L3", "L_C", "L_C_active", "L_final")
-        active_batches = total_batches = 0
-        # Warm-up of a transferred model: the copied modules get no gradient (Adam
-        # skips them, weight decay included) until epoch ``freeze``.
-        freeze = self._freeze_epochs if self._warm_start else 0
-        copied = [
-            p
-            for m in (net.encoder, net.decoder)
-            if m is not None
-            for p in m.parameters()
-        ]
-        with torch.random.fork_rng(devices=[]), _trainable_after(copied):
-            torch.manual_seed(cfg.seed + 1)  # dropout masks
-            if self._warm_start and self._select_copy and select_fn is not None:
-                # The copy before fine-tuning is a candidate too (epoch -1).
-                with _eval_mode(net):
-                    self.best_score_ = float(select_fn(self))
-                self.best_epoch_ = -1
-                self.select_history_.append((-1, self.best_score_))
-                best_state = copy.deepcopy(net.state_dict())
-            for epoch in range(cfg.epochs):
-                if epoch in (0, freeze):
-                    for param in copied:
-                        param.requires_grad_(epoch >= freeze)
-                net.train()
-                order = torch.randperm(n, generator=gen)
-                sums = dict.fromkeys(term_names, 0.0)
-                n_batches = 0
-                for start in range(0, n, bs):
-                    idx = order[start : start + bs]
-                    k = int(data.lengths[idx].max())
-                    batch = PaddedBatch(
-                        data.x[idx, :k],
-                        data.a[idx, :k],
-                        data.lengths[idx],
-                        data.mask[idx, :k],
-                    )
-                    terms = thesis_losses(net, batch, cfg, generator=gen)
-                    loss = terms["L_final"]
-                    if loss.requires_grad:
-                        optimizer.zero_grad(set_to_none=True)
-                        loss.backward()
-                        optimizer.step()
-                    for name in term_names:
-                        sums[name] += float(terms[name].detach())
-                    n_batches += 1
-                    active_batches += int(terms["L_C_active"] > 0)
-                total_batches += n_batches
-                means = {k_: v / n_batches for k_, v in sums.items()}
-                self.history_.append(means["L_final"])
-                self.history_terms_.append(means)
-
-                last = epoch == cfg.epochs - 1
-                if (epoch + 1) % cfg.eval_every == 0 or last:
-                    if val_batch is not None:
-                        with _eval_mode(net), torch.no_grad():
-                            vt = thesis_losses(
-                                net,
-                                val_batch,
-                                cfg,
-                                generator=torch.Generator().manual_seed(cfg.seed),
-                            )
-                        self.val_history_.append((epoch, float(vt["L_final"])))
-                    if select_fn is not None:
-                        with _eval_mode(net):
-                            score = float(select_fn(self))
-                        self.select_history_.append((epoch, score))
-                        if self.best_score_ is None or score >= self.best_score_:
-                            self.best_score_ = score
-                            self.best_epoch_ = epoch
-                            best_state = copy.deepcopy(net.state_dict())
-        if cfg.contrastive and total_batches:
-            self.contrastive_active_fraction_ = active_batches / total_batches
-        self.best_epoch_ = keep_best_state(
-            net, best_state, cfg.epochs, self.best_epoch_
-        )
-        self._warm_start = False
-        return self
+        if val_batch is not None:
+            with _eval_mode(net), torch.no_grad():
+                vt = thesis_losses(
+                    net,
+                    val_batch,
+                    self.config,
+                    generator=torch.Generator().manual_seed(self.config.seed),
+                )
+            self.val_history_.append((epoch, float(vt["L_final"])))
+        if select_fn is None:
+            return best_state
+        with _eval_mode(net):
+            score = float(select_fn(self))
+        self.select_history_.append((epoch, score))
+        if self.best_score_ is None or score >= self.best_score_:
+            self.best_score_ = score
+            self.best_epoch_ = epoch
+            return copy.deepcopy(net.state_dict())
+        return best_state
 
     # ----------------------------------------------------------------- inference
 
