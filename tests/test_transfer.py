@@ -49,9 +49,11 @@ from lfd_drake.learning.transfer import (
     SIGNIFICANCE_TESTS,
     compare_accuracies,
     count_effects,
+    detectable_difference,
     limit_demos,
     object_transfer_demos,
     parse_limits,
+    sign_test,
     skill_transfer_model,
 )
 
@@ -228,6 +230,59 @@ def test_compare_accuracies_welch_and_others():
         "negative": 1,
         "none": 1,
     }
+
+
+def test_detectable_difference_is_the_difference_found_at_80_percent_power():
+    from scipy import stats
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(0.8, 0.12, 20), rng.normal(0.75, 0.14, 20)
+    sa, sb = np.std(a, ddof=1), np.std(b, ddof=1)
+    sd = np.std(a - b, ddof=1)
+    welch = detectable_difference(a, b)
+    paired = detectable_difference(a, b, test="paired")
+    # Simulated experiments with these spreads and a true difference of the
+    # detectable size: the tests find it in 80 % of them.
+    draws = 20000
+    x = rng.normal(welch, sa, (draws, 20))
+    y = rng.normal(0.0, sb, (draws, 20))
+    found = stats.ttest_ind(x, y, axis=1, equal_var=False).pvalue < 0.05
+    assert found.mean() == pytest.approx(0.80, abs=0.015)
+    d = rng.normal(paired, sd, (draws, 20))
+    assert (stats.ttest_1samp(d, 0.0, axis=1).pvalue < 0.05).mean() == pytest.approx(
+        0.80, abs=0.015
+    )
+    # Many seeds: the normal approximation (z_0.975 + z_0.8) * standard error.
+    big_a, big_b = rng.normal(0.8, 0.1, 400), rng.normal(0.8, 0.2, 400)
+    se = math.sqrt(np.var(big_a, ddof=1) / 400 + np.var(big_b, ddof=1) / 400)
+    assert detectable_difference(big_a, big_b) == pytest.approx(2.8016 * se, rel=0.01)
+    # Fewer seeds need larger effects; stricter alpha too.
+    assert detectable_difference(a[:5], b[:5]) > welch
+    assert detectable_difference(a, b, alpha=0.01) > welch
+    # Not defined: one seed on a side, no spread, a rank test.
+    assert detectable_difference([0.9], [0.5, 0.6]) is None
+    assert detectable_difference([0.9, 0.9], [0.5, 0.5]) is None
+    assert detectable_difference(a, b, test="mannwhitney") is None
+    with pytest.raises(ValueError, match="power"):
+        detectable_difference(a, b, power=0.01)
+    with pytest.raises(ValueError, match="paired"):
+        detectable_difference(a, b[:5], test="paired")
+
+
+def test_sign_test_across_pairs():
+    assert sign_test([0.1] * 13 + [-0.01]) == {
+        "higher": 13,
+        "lower": 1,
+        "ties": 0,
+        "p_value": pytest.approx(30 / 2**14),  # 2 * (1 + 14) / 2^14
+    }
+    assert sign_test([0.1, -0.1, 0.0]) == {
+        "higher": 1,
+        "lower": 1,
+        "ties": 1,
+        "p_value": 1.0,
+    }
+    assert sign_test([0.0, 0.0])["p_value"] is None
 
 
 # --------------------------------------------------------------------------- models
@@ -456,6 +511,22 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
                 assert cell["with"]["n"] == cell["without"]["n"] == 2
                 assert cell["n_target_train"] == (4 if lim == "all" else 2)
                 assert cell["test"]["effect"] in ("positive", "negative", "none")
+                acc = {
+                    arm: [
+                        r["accuracy"]
+                        for r in lines
+                        if r["task"] == p["target"]
+                        and r["method"] == method
+                        and r["limit"] == (None if lim == "all" else 2)
+                    ]
+                    for arm, method in (
+                        ("with", f"{s}:{p['source']}"),
+                        ("without", "scratch"),
+                    )
+                }
+                assert cell["detectable"] == detectable_difference(
+                    acc["with"], acc["without"]
+                )
                 recs = {
                     arm: [
                         r
@@ -489,8 +560,16 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
                     "none",
                 )
             assert sum(summ["optimal_counts"]["all"][lim].values()) == 2
+            diffs = [p["limits"][lim]["test"]["diff"] for p in summ["pairs"]]
+            across = summ["across_pairs"][lim]
+            assert across == {
+                **sign_test(diffs),
+                "mean_difference": pytest.approx(np.mean(diffs)),
+            }
+            assert across["higher"] + across["lower"] + across["ties"] == 2
         table = (out / f"table_{s}.txt").read_text()
         assert "optimal threshold (all modes)" in table and "opt with" in table
+        assert "sign test p" in table and "detect" in table
         assert "Welch" in table and "Positive transfer" in table
         assert "box1_open -> " in table
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -20,7 +20,9 @@ from lfd_drake.learning.transfer import (
     SIGNIFICANCE_TESTS,
     compare_accuracies,
     count_effects,
+    detectable_difference,
     format_limit,
+    sign_test,
 )
 
 __all__ = [
@@ -93,7 +95,14 @@ def summarize_transfer(
     (``positive_accuracy``), of near-misses rejected (``near_miss_accuracy``) and
     the :data:`~lfd_drake.learning.pipeline.VERDICT_FIELDS` (``None`` for
     records written before those fields existed). ``optimal_counts`` counts the
-    effects on the optimal-threshold accuracy as ``counts`` does."""
+    effects on the optimal-threshold accuracy as ``counts`` does.
+
+    The tests' sensitivity: each tested cell's ``detectable`` is the smallest true
+    difference its test would find at 80 % power
+    (:func:`~lfd_drake.learning.transfer.detectable_difference`), and
+    ``across_pairs`` per limit is the sign test over the pairs' mean differences
+    (pairs with a higher / lower mean with transfer, ties, p) with their mean: a
+    consistent effect too small for the per-pair tests shows there."""
     seed_set = {int(s) for s in seeds}
     got: dict[tuple[str, str, int, int], dict[str, Any]] = {}
     for r in records:
@@ -136,9 +145,9 @@ def summarize_transfer(
                 },
             }
             if both:
-                cell["test"] = compare_accuracies(
-                    [r["accuracy"] for r in w], [r["accuracy"] for r in wo], test, alpha
-                ).to_dict()
+                acc_w, acc_wo = [r["accuracy"] for r in w], [r["accuracy"] for r in wo]
+                cell["test"] = compare_accuracies(acc_w, acc_wo, test, alpha).to_dict()
+                cell["detectable"] = detectable_difference(acc_w, acc_wo, test, alpha)
                 opt_w = [r.get("optimal_accuracy") for r in w]
                 opt_wo = [r.get("optimal_accuracy") for r in wo]
                 if None not in opt_w and None not in opt_wo:
@@ -147,6 +156,18 @@ def summarize_transfer(
                     ).to_dict()
             entry["limits"][format_limit(lim)] = cell
         per_pair.append(entry)
+    across: dict[str, dict[str, Any]] = {}
+    for lim in limits:
+        name = format_limit(lim)
+        diffs = [
+            p["limits"][name]["test"]["diff"]
+            for p in per_pair
+            if "test" in p["limits"][name]
+        ]
+        across[name] = {
+            **sign_test(diffs),
+            "mean_difference": float(np.mean(diffs)) if diffs else None,
+        }
     counts: dict[str, dict[str, dict[str, int]]] = {"all": {}}
     optimal_counts: dict[str, dict[str, dict[str, int]]] = {}
     for mode in MODES:
@@ -171,6 +192,7 @@ def summarize_transfer(
         "pairs": per_pair,
         "counts": counts,
         "optimal_counts": optimal_counts,
+        "across_pairs": across,
     }
 
 
@@ -189,6 +211,33 @@ def _change(v: dict[str, Any] | None) -> str:
     if not v or v.get("with") is None or v.get("without") is None:
         return "-"
     return f"{100 * v['without']:.0f} -> {100 * v['with']:.0f}"
+
+
+def _points(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def _across_pairs_lines(summary: dict[str, Any]) -> list[str]:
+    """The sign test over the pairs' mean differences, per limit (older summaries
+    have none: no lines)."""
+    across = summary.get("across_pairs")
+    if not across:
+        return []
+    limits = summary["limits"]
+    rows = [["across pairs", *limits]]
+    for key, label in (("higher", "higher with transfer"), ("lower", "lower")):
+        rows.append([label, *(str(across[lim][key]) for lim in limits)])
+    rows.append(["ties", *(str(across[lim]["ties"]) for lim in limits)])
+    means = [_points(across[lim]["mean_difference"]) for lim in limits]
+    rows.append(["mean difference", *means])
+    ps = [across[lim]["p_value"] for lim in limits]
+    rows.append(["sign test p", *("-" if p is None else f"{p:.4f}" for p in ps)])
+    return [
+        "",
+        "Across pairs: pairs whose mean accuracy is higher / lower with transfer, "
+        "the mean of their differences (points) and the sign test's p:",
+        *text_grid(rows, 1),
+    ]
 
 
 def format_transfer_tables(summary: dict[str, Any]) -> str:
@@ -232,11 +281,13 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
             "threshold: the representation's ranking alone, thesis 6.1):",
             *text_grid(rows, 1),
         ]
+    out += _across_pairs_lines(summary)
     out += [
         "",
-        "Per pair: accuracy (%) mean ± std over seeds; opt: optimal-threshold "
-        "accuracy (%), mean; pos / nm: test positives accepted / near-misses "
-        "rejected (%), without -> with",
+        "Per pair: accuracy (%) mean ± std over seeds; detect: the smallest "
+        "difference (points) the test finds at 80 % power with these seeds; opt: "
+        "optimal-threshold accuracy (%), mean; pos / nm: test positives accepted / "
+        "near-misses rejected (%), without -> with",
     ]
     rows = [
         [
@@ -249,6 +300,7 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
             "diff",
             "p",
             "effect",
+            "detect",
             "opt without",
             "opt with",
             "pos",
@@ -270,6 +322,7 @@ def format_transfer_tables(summary: dict[str, Any]) -> str:
                     "-" if t is None else f"{100 * t['diff']:+.1f}",
                     "-" if t is None or t["p_value"] is None else f"{t['p_value']:.3f}",
                     "" if t is None or t["effect"] == "none" else t["effect"],
+                    _points(c.get("detectable")),
                     pct(c.get("optimal_without"), std=False),
                     pct(c.get("optimal_with"), std=False),
                     _change(c.get("verdicts", {}).get("positive_accuracy")),

@@ -41,6 +41,8 @@ __all__ = [
     "EffectTest",
     "compare_accuracies",
     "count_effects",
+    "detectable_difference",
+    "sign_test",
     "format_limit",
     "limit_demos",
     "object_transfer_demos",
@@ -57,6 +59,9 @@ SIGNIFICANCE_TESTS: dict[str, str] = {
     "mannwhitney": "Mann-Whitney U test (two-sided)",
     "paired": "paired t-test over shared seeds (two-sided)",
 }
+
+#: Power at which :func:`detectable_difference` gives the smallest detectable effect.
+DETECTION_POWER = 0.8
 
 #: Effect labels, in table order.
 EFFECTS: tuple[str, ...] = ("positive", "negative", "none")
@@ -242,6 +247,84 @@ def compare_accuracies(
         test=test,
         alpha=float(alpha),
     )
+
+
+def detectable_difference(
+    with_transfer: Sequence[float],
+    without_transfer: Sequence[float],
+    test: str = "welch",
+    alpha: float = 0.05,
+    power: float = DETECTION_POWER,
+) -> float | None:
+    """The smallest true difference of the means that ``test`` (two-sided, at
+    ``alpha``) finds significant with probability ``power``, for the spreads and
+    numbers of seeds observed: the sensitivity of a pair's test (the noncentral t
+    distribution, standard deviations with ``ddof = 1``; Welch's degrees of
+    freedom for ``"welch"``, the seed-wise differences for ``"paired"``). It says
+    which effects the seeds can resolve, not how large the true effect is.
+
+    ``None`` for ``"mannwhitney"``, fewer than 2 values on a side, or no spread."""
+    from scipy import optimize, stats
+
+    if test not in SIGNIFICANCE_TESTS:
+        raise ValueError(
+            f"unknown test {test!r}; expected one of {sorted(SIGNIFICANCE_TESTS)}"
+        )
+    if not 0.0 < alpha < power < 1.0:
+        raise ValueError(f"need 0 < alpha < power < 1, got {alpha} and {power}")
+    a = np.asarray(with_transfer, dtype=np.float64)
+    b = np.asarray(without_transfer, dtype=np.float64)
+    if test == "mannwhitney" or min(a.size, b.size) < 2:
+        return None
+    if test == "paired":
+        if a.size != b.size:
+            raise ValueError(
+                f"paired test needs as many values with as without transfer; got "
+                f"{a.size} and {b.size}"
+            )
+        se = float(np.std(a - b, ddof=1)) / math.sqrt(a.size)
+        df = a.size - 1.0
+    else:
+        va, vb = np.var(a, ddof=1) / a.size, np.var(b, ddof=1) / b.size
+        se = math.sqrt(va + vb)
+        df = (
+            (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+            if se > 0
+            else 0.0
+        )
+    if se <= 1e-12:
+        return None
+    t_crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
+
+    def shortfall(d: float) -> float:
+        nc = d / se
+        # The far tail (a significant difference of the wrong sign) is tiny where
+        # scipy's noncentral t gives NaN for it.
+        wrong_sign = float(np.nan_to_num(stats.nct.cdf(-t_crit, df, nc)))
+        return float(stats.nct.sf(t_crit, df, nc)) + wrong_sign - power
+
+    hi = se
+    while shortfall(hi) < 0.0:
+        hi *= 2.0
+    return float(optimize.brentq(shortfall, 0.0, hi, xtol=1e-9 * se))
+
+
+def sign_test(differences: Iterable[float]) -> dict[str, Any]:
+    """Across pairs: how many ``differences`` (with minus without transfer) are
+    above / below zero / ties, and the two-sided sign (binomial) test's p-value that
+    higher and lower are equally likely (ties left out; ``None`` when all tie)."""
+    from scipy import stats
+
+    d = np.asarray(list(differences), dtype=np.float64)
+    higher = int(np.sum(d > 1e-12))
+    lower = int(np.sum(d < -1e-12))
+    n = higher + lower
+    return {
+        "higher": higher,
+        "lower": lower,
+        "ties": int(d.size - n),
+        "p_value": float(stats.binomtest(higher, n).pvalue) if n else None,
+    }
 
 
 def _no_spread(a: np.ndarray, b: np.ndarray, paired: bool) -> bool:
