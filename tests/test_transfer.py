@@ -511,22 +511,6 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
                 assert cell["with"]["n"] == cell["without"]["n"] == 2
                 assert cell["n_target_train"] == (4 if lim == "all" else 2)
                 assert cell["test"]["effect"] in ("positive", "negative", "none")
-                acc = {
-                    arm: [
-                        r["accuracy"]
-                        for r in lines
-                        if r["task"] == p["target"]
-                        and r["method"] == method
-                        and r["limit"] == (None if lim == "all" else 2)
-                    ]
-                    for arm, method in (
-                        ("with", f"{s}:{p['source']}"),
-                        ("without", "scratch"),
-                    )
-                }
-                assert cell["detectable"] == detectable_difference(
-                    acc["with"], acc["without"]
-                )
                 recs = {
                     arm: [
                         r
@@ -540,6 +524,9 @@ def test_experiment_writes_results_tables_and_figures(run, tasks):
                         ("without", "scratch"),
                     )
                 }
+                assert cell["detectable"] == detectable_difference(
+                    *([r["accuracy"] for r in recs[arm]] for arm in ("with", "without"))
+                )
                 for arm, rs in recs.items():
                     assert len(rs) == 2
                     assert cell[f"optimal_{arm}"]["mean"] == pytest.approx(

@@ -225,9 +225,12 @@ def _across_pairs_lines(summary: dict[str, Any]) -> list[str]:
         return []
     limits = summary["limits"]
     rows = [["across pairs", *limits]]
-    for key, label in (("higher", "higher with transfer"), ("lower", "lower")):
+    for key, label in (
+        ("higher", "higher with transfer"),
+        ("lower", "lower"),
+        ("ties", "ties"),
+    ):
         rows.append([label, *(str(across[lim][key]) for lim in limits)])
-    rows.append(["ties", *(str(across[lim]["ties"]) for lim in limits)])
     means = [_points(across[lim]["mean_difference"]) for lim in limits]
     rows.append(["mean difference", *means])
     ps = [across[lim]["p_value"] for lim in limits]

@@ -196,21 +196,15 @@ def compare_accuracies(
     """
     from scipy import stats
 
-    if test not in SIGNIFICANCE_TESTS:
-        raise ValueError(
-            f"unknown test {test!r}; expected one of {sorted(SIGNIFICANCE_TESTS)}"
-        )
+    _check_test(test)
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha must be in (0, 1), got {alpha}")
     a = np.asarray(with_transfer, dtype=np.float64)
     b = np.asarray(without_transfer, dtype=np.float64)
     if a.size == 0 or b.size == 0:
         raise ValueError("compare_accuracies needs values on both sides")
-    if test == "paired" and a.size != b.size:
-        raise ValueError(
-            f"paired test needs as many values with as without transfer; got "
-            f"{a.size} and {b.size}"
-        )
+    if test == "paired":
+        _check_paired(a, b)
     diff = float(a.mean() - b.mean())
     p: float | None
     stat: float | None
@@ -266,10 +260,7 @@ def detectable_difference(
     ``None`` for ``"mannwhitney"``, fewer than 2 values on a side, or no spread."""
     from scipy import optimize, stats
 
-    if test not in SIGNIFICANCE_TESTS:
-        raise ValueError(
-            f"unknown test {test!r}; expected one of {sorted(SIGNIFICANCE_TESTS)}"
-        )
+    _check_test(test)
     if not 0.0 < alpha < power < 1.0:
         raise ValueError(f"need 0 < alpha < power < 1, got {alpha} and {power}")
     a = np.asarray(with_transfer, dtype=np.float64)
@@ -277,23 +268,16 @@ def detectable_difference(
     if test == "mannwhitney" or min(a.size, b.size) < 2:
         return None
     if test == "paired":
-        if a.size != b.size:
-            raise ValueError(
-                f"paired test needs as many values with as without transfer; got "
-                f"{a.size} and {b.size}"
-            )
+        _check_paired(a, b)
+    if _no_spread(a, b, paired=test == "paired"):
+        return None
+    if test == "paired":
         se = float(np.std(a - b, ddof=1)) / math.sqrt(a.size)
         df = a.size - 1.0
     else:
         va, vb = np.var(a, ddof=1) / a.size, np.var(b, ddof=1) / b.size
         se = math.sqrt(va + vb)
-        df = (
-            (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
-            if se > 0
-            else 0.0
-        )
-    if se <= 1e-12:
-        return None
+        df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
     t_crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
 
     def shortfall(d: float) -> float:
@@ -325,6 +309,21 @@ def sign_test(differences: Iterable[float]) -> dict[str, Any]:
         "ties": int(d.size - n),
         "p_value": float(stats.binomtest(higher, n).pvalue) if n else None,
     }
+
+
+def _check_test(test: str) -> None:
+    if test not in SIGNIFICANCE_TESTS:
+        raise ValueError(
+            f"unknown test {test!r}; expected one of {sorted(SIGNIFICANCE_TESTS)}"
+        )
+
+
+def _check_paired(a: np.ndarray, b: np.ndarray) -> None:
+    if a.size != b.size:
+        raise ValueError(
+            f"paired test needs as many values with as without transfer; got "
+            f"{a.size} and {b.size}"
+        )
 
 
 def _no_spread(a: np.ndarray, b: np.ndarray, paired: bool) -> bool:
