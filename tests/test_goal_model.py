@@ -285,6 +285,65 @@ def test_scaled_fit_equals_log_space_fit() -> None:
     assert np.all(np.isfinite(goal.reversed_scores_))
 
 
+@pytest.mark.parametrize("implementation", ["scaling", "log"])
+def test_batched_emissions_fit_is_bit_identical(
+    implementation: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The E-step computes the emission rows of all sequences at once: the fitted
+    # parameters and every log-likelihood equal the per-sequence E-step's exactly,
+    # on many short sequences of different lengths (keyframe demos) and a GoalHMM
+    # fit over its candidates and restarts.
+    from lfd_drake.learning.goal_model import FlooredGaussianHMM
+
+    rng = np.random.default_rng(11)
+    seqs = []
+    for _ in range(25):
+        n = int(rng.integers(3, 12))
+        seqs.append(np.linspace(0, 1, n)[:, None] * [2.0, -1.0, 0.5, 3.0])
+        seqs[-1] = seqs[-1] + 0.2 * rng.normal(size=seqs[-1].shape)
+    X, lengths = np.concatenate(seqs), [len(s) for s in seqs]
+
+    class PerSequence(FlooredGaussianHMM):
+        batch_emissions = False
+
+    # Count hmmlearn's emission computations by the number of frames they see.
+    sizes: list[int] = []
+    emissions = GaussianHMM._compute_log_likelihood
+
+    def counted(self: GaussianHMM, x: np.ndarray) -> np.ndarray:
+        sizes.append(len(x))
+        return emissions(self, x)
+
+    monkeypatch.setattr(GaussianHMM, "_compute_log_likelihood", counted)
+    kw = dict(n_components=4, covariance_type="diag", min_covar=1e-2)
+    kw.update(random_state=1, n_iter=40, tol=0.0, implementation=implementation)
+    fast = FlooredGaussianHMM(**kw).fit(X, lengths)
+    assert sizes == [len(X)] * 40  # one call per E-step, over all frames
+    sizes.clear()
+    ref = PerSequence(**kw).fit(X, lengths)
+    assert sizes == lengths * 40
+    assert fast.monitor_.iter == ref.monitor_.iter == 40
+    assert list(fast.monitor_.history) == list(ref.monitor_.history)
+    for name in ("startprob_", "transmat_", "means_", "covars_"):
+        assert np.array_equal(getattr(fast, name), getattr(ref, name)), name
+    assert fast.score(X, lengths) == ref.score(X, lengths)
+
+    # The same through GoalHMM (candidates, restarts, threshold).
+    goals = []
+    for cls in (FlooredGaussianHMM, PerSequence):
+        saved = FlooredGaussianHMM.batch_emissions
+        FlooredGaussianHMM.batch_emissions = cls.batch_emissions
+        try:
+            goals.append(GoalHMM(seed=3).fit(seqs))
+        finally:
+            FlooredGaussianHMM.batch_emissions = saved
+    a, b = goals
+    assert a.n_states_ == b.n_states_ and a.aic_ == b.aic_
+    assert a.threshold_ == b.threshold_
+    assert np.array_equal(a.train_scores_, b.train_scores_)
+    assert np.array_equal(a.hmm_.means_, b.hmm_.means_)
+
+
 # --------------------------------------------------------------------------- threshold
 
 

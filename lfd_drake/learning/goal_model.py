@@ -170,6 +170,55 @@ class FlooredGaussianHMM(GaussianHMM):
       natural reading of "the skill ends here".
     """
 
+    #: Compute the emission (log-)likelihoods of all sequences in one call per
+    #: E-step (the same numbers: a frame's row depends on that frame only);
+    #: hmmlearn computes them once per sequence, an overhead of about a fifth of a
+    #: fit on short keyframe demos. ``False`` restores the per-sequence calls (the
+    #: tests compare the two bit for bit).
+    batch_emissions: bool = True
+
+    def _take_rows(self, X: np.ndarray) -> np.ndarray | None:
+        """The precomputed emission rows of the sequence ``X`` the E-step is on
+        (used once), or None."""
+        rows = self.__dict__.pop("_next_rows", None)
+        return rows if rows is not None and rows.shape[0] == X.shape[0] else None
+
+    def _compute_log_likelihood(self, X: np.ndarray) -> np.ndarray:
+        rows = self._take_rows(X)
+        return super()._compute_log_likelihood(X) if rows is None else rows
+
+    def _compute_likelihood(self, X: np.ndarray) -> np.ndarray:
+        rows = self._take_rows(X)
+        return super()._compute_likelihood(X) if rows is None else rows
+
+    def _do_estep(self, X: np.ndarray, lengths: Any) -> tuple[dict[str, Any], float]:
+        # hmmlearn's E-step (base._AbstractHMM._do_estep), sequence by sequence in
+        # the same order, with the emission rows computed for all frames at once.
+        if not self.batch_emissions or lengths is None:
+            return super()._do_estep(X, lengths)
+        bounds = np.cumsum([0, *np.asarray(lengths, dtype=int)])
+        if bounds[-1] != X.shape[0]:
+            return super()._do_estep(X, lengths)
+        log_rows = super()._compute_log_likelihood(X)
+        if self.implementation == "scaling":
+            with np.errstate(under="ignore"):
+                rows, fit = np.exp(log_rows), self._fit_scaling
+        else:
+            rows, fit = log_rows, self._fit_log
+        stats = self._initialize_sufficient_statistics()
+        self._estep_begin()
+        curr_logprob = 0
+        for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+            sub_X = X[start:stop]
+            self._next_rows = rows[start:stop]
+            lattice, logprob, posteriors, fwdlattice, bwdlattice = fit(sub_X)
+            self._accumulate_sufficient_statistics(
+                stats, sub_X, lattice, posteriors, fwdlattice, bwdlattice
+            )
+            curr_logprob += logprob
+        self.__dict__.pop("_next_rows", None)
+        return stats, curr_logprob
+
     def _compute_posteriors_log(
         self, fwdlattice: np.ndarray, bwdlattice: np.ndarray
     ) -> np.ndarray:
