@@ -330,13 +330,9 @@ def test_batched_emissions_fit_is_bit_identical(
 
     # The same through GoalHMM (candidates, restarts, threshold).
     goals = []
-    for cls in (FlooredGaussianHMM, PerSequence):
-        saved = FlooredGaussianHMM.batch_emissions
-        FlooredGaussianHMM.batch_emissions = cls.batch_emissions
-        try:
-            goals.append(GoalHMM(seed=3).fit(seqs))
-        finally:
-            FlooredGaussianHMM.batch_emissions = saved
+    for batched in (True, False):
+        monkeypatch.setattr(FlooredGaussianHMM, "batch_emissions", batched)
+        goals.append(GoalHMM(seed=3).fit(seqs))
     a, b = goals
     assert a.n_states_ == b.n_states_ and a.aic_ == b.aic_
     assert a.threshold_ == b.threshold_

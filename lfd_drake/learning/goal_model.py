@@ -208,15 +208,18 @@ class FlooredGaussianHMM(GaussianHMM):
         stats = self._initialize_sufficient_statistics()
         self._estep_begin()
         curr_logprob = 0
-        for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
-            sub_X = X[start:stop]
-            self._next_rows = rows[start:stop]
-            lattice, logprob, posteriors, fwdlattice, bwdlattice = fit(sub_X)
-            self._accumulate_sufficient_statistics(
-                stats, sub_X, lattice, posteriors, fwdlattice, bwdlattice
-            )
-            curr_logprob += logprob
-        self.__dict__.pop("_next_rows", None)
+        try:
+            for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+                sub_X = X[start:stop]
+                self._next_rows = rows[start:stop]
+                lattice, logprob, posteriors, fwdlattice, bwdlattice = fit(sub_X)
+                self._accumulate_sufficient_statistics(
+                    stats, sub_X, lattice, posteriors, fwdlattice, bwdlattice
+                )
+                curr_logprob += logprob
+        finally:
+            # Rows a failed pass did not use must not reach a later call.
+            self.__dict__.pop("_next_rows", None)
         return stats, curr_logprob
 
     def _compute_posteriors_log(
